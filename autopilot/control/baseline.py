@@ -110,6 +110,11 @@ def _integrate_protected(I, e, flag, dt, limit, zone):
     return _clamp(I + e * dt, -limit, limit)
 
 
+_N_FILLED = 18
+"""The leading DIAG_FIELDS the baseline fills (ξ̃ … Γ_cmd); the wrapper pads to N_DIAG, so the
+compiled tick does not depend on the length of DIAG_FIELDS (numba caches it as a constant)."""
+
+
 @njit(cache=True)
 def _baseline_tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
     """One tick of the conventional autopilot; returns (T, Γ, flags, S_next, diag)."""
@@ -179,7 +184,7 @@ def _baseline_tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
     S_next[3] = beta_f
     S_next[4] = alpha_f
     S_next[5] = 1.0
-    diag = np.full(N_DIAG, np.nan)          # NaN: a quantity the baseline does not have
+    diag = np.full(_N_FILLED, np.nan)       # NaN: a quantity the baseline does not have
     diag[0:3] = -e                       # ξ̃ = ξ − ξ_r
     diag[6] = (theta_d - theta) * w_th   # a rate demand of the pitch loop, for the logs
     diag[7] = r_d
@@ -217,4 +222,6 @@ class BaselineController:
                                                   meas.Omega, ref.xi, ref.v, ref.a, dt)
         if not (math.isfinite(T) and np.all(np.isfinite(Gamma))):
             raise FloatingPointError("baseline controller produced a non-finite command")
-        return ActuatorCommand(T, Gamma, flags), BaselineState(S), Diagnostics(diag)
+        full = np.full(N_DIAG, np.nan)
+        full[:_N_FILLED] = diag
+        return ActuatorCommand(T, Gamma, flags), BaselineState(S), Diagnostics(full)
