@@ -18,6 +18,7 @@ import numpy as np
 
 from autopilot.config import AutopilotConfig
 from autopilot.control.conditions import check_gain_conditions, max_admissible_speed
+from autopilot.control.params import ControllerParams
 from autopilot.control.profiles import controller_for
 from autopilot.geometry import quat_to_euler
 from autopilot.guidance import PlanError, build_mission_plan, guided_to, guided_velocity, loiter_at, surface_from
@@ -75,8 +76,15 @@ class GcsBridge:
         g = self.config.geodetic
         return GeodeticOrigin(g.lat_deg, g.lon_deg, g.alt_m)
 
+    def law_params(self) -> ControllerParams | None:
+        """The paper-law parameters of the controller flown (the profile's, not config.controller's,
+        when `tuned` flies); None for the baseline, which has no gain condition (38)."""
+        params = getattr(self.app.core.controller, "params", None)
+        return params if isinstance(params, ControllerParams) else None
+
     def envelope(self):
-        return self.config.mission.limited_by(max_admissible_speed(self.config.controller))
+        params = self.law_params()
+        return self.config.mission.limited_by(max_admissible_speed(params)) if params else self.config.mission
 
     def _validate(self, items):
         return validate(items, self.envelope(), self.origin)
@@ -156,8 +164,9 @@ class GcsBridge:
         if stale:
             problems.append(stale)
         speed = self.planned_speed()
-        if speed is not None:
-            problems += [f"{v.message} ({speed:g} m/s)" for v in check_gain_conditions(self.config.controller, speed)]
+        params = self.law_params()
+        if speed is not None and params is not None:
+            problems += [f"{v.message} ({speed:g} m/s)" for v in check_gain_conditions(params, speed)]
         decision = self.modes.arm(problems)
         if not decision.accepted:
             return Outcome.of(False, f"Arm refused: {decision.reason}")
@@ -208,9 +217,11 @@ class GcsBridge:
     def change_speed(self, speed: float) -> Outcome:
         if not math.isfinite(speed) or speed <= 0:
             return Outcome.of(False, f"Speed refused: {speed:g} m/s (need > 0)")
-        limit = max_admissible_speed(self.config.controller)
+        params = self.law_params()
+        limit = max_admissible_speed(params) if params else self.config.mission.max_speed
         if speed > limit:
-            return Outcome.of(False, f"Speed refused: {speed:g} m/s exceeds {limit:.3g} m/s allowed by (38)")
+            why = "(38)" if params else "the mission envelope"
+            return Outcome.of(False, f"Speed refused: {speed:g} m/s exceeds {limit:.3g} m/s allowed by {why}")
         self._speed = speed
         self.app.event(f"speed set to {speed:g} m/s")
         if self._goto is not None and self.modes.mode in (Mode.GUIDED, Mode.LOITER):
