@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from autopilot.control.inner import inner_integrator_step, inner_torque
+from autopilot.control.join import JoinParams, join_offset
 from autopilot.control.integrator import integrator_accel, integrator_jerk, integrator_step, sat, sat_rate
 from autopilot.control.outer import (alpha_r, alpha_r_rate, apparent_force, apparent_force_rate,
                                      momentum_rate, proposed_attitude, simple_attitude,
@@ -39,8 +40,10 @@ DIAG_FIELDS = (
     "T_cmd", "Gamma_cmd_x", "Gamma_cmd_y", "Gamma_cmd_z",  # before saturation
     "I_x", "I_y", "I_z",                           # m, I_ξ̃ (29)
     "gamma_err",                                   # 1 − uᵀRᵀγ (Lemma 2's L1); 0 for "simple"
+    "join_offset",                                 # m, |ξ_v − ξ_r| of the join manoeuvre (join.py)
 )
 N_DIAG = len(DIAG_FIELDS)
+STATE_SIZE = 24
 
 
 class Measurement(NamedTuple):
@@ -56,7 +59,8 @@ class Measurement(NamedTuple):
 class ControllerState(NamedTuple):
     """Integrator states, kept outside the controller object (as Drake's context), packed in
     one array so a control tick passes a single buffer to compiled code:
-    I_ξ̃ (m) | İ_ξ̃ (m/s) | u ∈ S² (22) | I_Ω̃ (rad) (14) | low-passed f̄_p (N) | f̄_p filter primed."""
+    I_ξ̃ (m) | İ_ξ̃ (m/s) | u ∈ S² (22) | I_Ω̃ (rad) (14) | low-passed f̄_p (N) | f̄_p filter primed
+    | join: phase (0 not started, 1 joining, 2 done), elapsed (s), e₀ (m), w₀ (m/s) (join.py)."""
 
     x: np.ndarray
 
@@ -79,6 +83,10 @@ class ControllerState(NamedTuple):
     @property
     def f_filt(self) -> np.ndarray:
         return self.x[12:15]
+
+    @property
+    def join_phase(self) -> int:
+        return int(self.x[16])
 
 
 class ActuatorCommand(NamedTuple):
@@ -115,10 +123,30 @@ def _rotate_on_sphere(u, Omega_u, dt):
 
 
 @njit(cache=True)
-def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral,
-           I, I_dot, u, f_filt, f_init, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
-    """Outer loop and its state updates: (T, Ω_d, Ω̇_d) and the next I_ξ̃, İ_ξ̃, u, f_filt."""
+def _join(join, J, xi, R, v, xi_r, v_r, a_r, j_r, dt):
+    """The virtual reference ξ_v = ξ_r + e of the join manoeuvre and the next join state J."""
+    J_next = J.copy()
+    if not join.enabled or J[0] == 2.0:
+        return xi_r, v_r, a_r, j_r, J_next, 0.0
+    if J[0] == 0.0:                                             # engage: capture e₀ and w₀
+        J_next[0] = 1.0
+        J_next[1] = 0.0
+        J_next[2:5] = xi - xi_r
+        J_next[5:8] = v + join.lead * R[:, 0] - v_r
+    e, e_d, e_dd, e_ddd, done = join_offset(J_next[1], J_next[2:5], J_next[5:8],
+                                            join.speed, join.ramp, join.tau)
+    J_next[1] += dt
+    if done:
+        J_next[0] = 2.0
+    return xi_r + e, v_r + e_d, a_r + e_dd, j_r + e_ddd, J_next, np.sqrt(e @ e)
+
+
+@njit(cache=True)
+def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, join,
+           I, I_dot, u, f_filt, f_init, J, xi, R, V, Omega, xi_r_true, v_r, a_r, j_r, dt):
+    """Outer loop and its state updates: (T, Ω_d, Ω̇_d) and the next I_ξ̃, İ_ξ̃, u, f_filt, join."""
     v = R @ V
+    xi_r, v_r, a_r, j_r, J_next, join_offset_norm = _join(join, J, xi, R, v, xi_r_true, v_r, a_r, j_r, dt)
     xi_tilde = xi - xi_r                                        # (6)
     xi_tilde_dot = v - v_r
     if use_integral:
@@ -172,7 +200,7 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral,
     else:
         I_next, I_dot_next = I.copy(), I_dot.copy()
     diag = np.zeros(N_DIAG)
-    diag[0:3] = xi_tilde
+    diag[0:3] = xi - xi_r_true
     diag[3] = alpha
     diag[4] = np.sqrt(f_bar @ f_bar)
     diag[5:8] = Omega_d
@@ -180,7 +208,8 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral,
     diag[14] = T_cmd
     diag[18:21] = I
     diag[21] = gamma_err
-    return T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, diag
+    diag[22] = join_offset_norm
+    return T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag
 
 
 @njit(cache=True)
@@ -197,7 +226,7 @@ def _inner(model, inner, limits, I_Omega, R, V, Omega, T_cmd, Omega_d, Omega_d_d
 def pack_params(p: ControllerParams) -> np.ndarray:
     """ControllerParams as one float64 array: numba unboxes an array in well under a µs, a
     tuple of NamedTuples in tens of µs, which would dominate a control tick."""
-    m, g, i, n, lim, d = p.model, p.gains, p.integrator, p.inner, p.limits, p.derivatives
+    m, g, i, n, lim, d, j = p.model, p.gains, p.integrator, p.inner, p.limits, p.derivatives, p.join
     return np.concatenate([
         [m.m, m.m1, m.m2, m.k_dl1, m.k_dl2, m.k_dq1, m.k_dq2, m.beta_gb], m.J, m.r_G, [m.g],   # 0–14
         [g.k_p1, g.k_p2], g.K_xi, g.K_I, [g.eta, g.k_u, g.epsilon, g.k_lambda],                 # 15–26
@@ -206,6 +235,7 @@ def pack_params(p: ControllerParams) -> np.ndarray:
         [lim.thrust_max], lim.torque_max,                                                        # 38–41
         [float(d.f_p_dot), d.tau, float(p.law == "simple"), float(p.use_integral)],     # 42–45
         [float(g.sigma_forward), g.omega_max],                                                   # 46–47
+        [float(j.enabled), j.speed, j.ramp, j.tau, j.lead],                                      # 48–52
     ]).astype(np.float64)
 
 
@@ -218,47 +248,50 @@ def _unpack(P):
     integ = IntegratorParams(P[27], P[28], P[29], P[30])
     inner = InnerGains(P[31:34].copy(), P[34:37].copy(), P[37] != 0.0)
     limits = Limits(P[38], P[39:42].copy())
-    return model, gains, integ, inner, limits, int(P[42]), P[43], P[44] != 0.0, P[45] != 0.0
+    join = JoinParams(P[48] != 0.0, P[49], P[50], P[51], P[52])
+    return model, gains, integ, inner, limits, join, int(P[42]), P[43], P[44] != 0.0, P[45] != 0.0
 
 
 @njit(cache=True)
 def _tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
     """Outer and inner loop at one rate in one compiled call (the hot path of campaigns)."""
-    model, gains, integ, inner, limits, deriv_mode, tau, simple, use_integral = _unpack(P)
-    T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, diag = _outer(
-        model, gains, integ, limits, deriv_mode, tau, simple, use_integral,
-        S[0:3], S[3:6], S[6:9], S[12:15], S[15] != 0.0, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
+    model, gains, integ, inner, limits, join, deriv_mode, tau, simple, use_integral = _unpack(P)
+    T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(
+        model, gains, integ, limits, deriv_mode, tau, simple, use_integral, join,
+        S[0:3], S[3:6], S[6:9], S[12:15], S[15] != 0.0, S[16:24], xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
     T, Gamma, flags, I_Omega_next = _inner(model, inner, limits, S[9:12], R, V, Omega, T_cmd,
                                            Omega_d, Omega_d_dot, dt, diag)
-    S_next = np.empty(16)
+    S_next = np.empty(STATE_SIZE)
     S_next[0:3] = I_next
     S_next[3:6] = I_dot_next
     S_next[6:9] = u_next
     S_next[9:12] = I_Omega_next
     S_next[12:15] = f_filt
     S_next[15] = 1.0
+    S_next[16:24] = J_next
     finite = np.isfinite(T) and np.all(np.isfinite(Gamma))
     return T, Gamma, flags, S_next, diag, finite
 
 
 @njit(cache=True)
 def _outer_packed(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
-    model, gains, integ, inner, limits, deriv_mode, tau, simple, use_integral = _unpack(P)
-    T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, diag = _outer(
-        model, gains, integ, limits, deriv_mode, tau, simple, use_integral,
-        S[0:3], S[3:6], S[6:9], S[12:15], S[15] != 0.0, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
+    model, gains, integ, inner, limits, join, deriv_mode, tau, simple, use_integral = _unpack(P)
+    T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(
+        model, gains, integ, limits, deriv_mode, tau, simple, use_integral, join,
+        S[0:3], S[3:6], S[6:9], S[12:15], S[15] != 0.0, S[16:24], xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
     S_next = S.copy()
     S_next[0:3] = I_next
     S_next[3:6] = I_dot_next
     S_next[6:9] = u_next
     S_next[12:15] = f_filt
     S_next[15] = 1.0
+    S_next[16:24] = J_next
     return T_cmd, Omega_d, Omega_d_dot, S_next, diag
 
 
 @njit(cache=True)
 def _inner_packed(P, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
-    model, gains, integ, inner, limits, deriv_mode, tau, simple, use_integral = _unpack(P)
+    model, gains, integ, inner, limits, join, deriv_mode, tau, simple, use_integral = _unpack(P)
     T, Gamma, flags, I_Omega_next = _inner(model, inner, limits, S[9:12], R, V, Omega, T_cmd,
                                            Omega_d, Omega_d_dot, dt, diag)
     S_next = S.copy()
@@ -286,8 +319,15 @@ class TrackingController:
 
     def initial_state(self) -> ControllerState:
         """I_ξ̃ = İ_ξ̃ = 0 (inside the bounds of (29)), u(0) = −e1 (22), I_Ω̃ = 0."""
-        x = np.zeros(16)
+        x = np.zeros(STATE_SIZE)
         x[6] = -1.0
+        return ControllerState(x)
+
+    def rejoin(self, state: ControllerState) -> ControllerState:
+        """`state` with the join manoeuvre restarted: the next tick joins the (new) reference
+        from where the vehicle is (a mode change hands over a new reference)."""
+        x = state.x.copy()
+        x[16:24] = 0.0
         return ControllerState(x)
 
     def outer(self, state: ControllerState, meas: Measurement, ref: ReferenceSample,

@@ -10,6 +10,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from autopilot.control.join import JoinParams
+
 
 class ControlModel(NamedTuple):
     """The control model's estimates (Section IV): axisymmetric, diagonal, no current.
@@ -112,3 +114,4 @@ class ControllerParams(NamedTuple):
     derivatives: DerivativeOptions
     law: str = "proposed"
     use_integral: bool = True
+    join: JoinParams = JoinParams()

@@ -91,9 +91,13 @@ class ControlCore:
     def retarget(self, reference: Reference | None, time_origin: float | None) -> None:
         """Fly `reference` from vehicle time `time_origin` on (None: no reference, zero output).
         The controller state is kept: a mode's reference starts where the vehicle is, so the
-        integrators and u ∈ S² carry on instead of restarting from their initial values."""
+        integrators and u ∈ S² carry on instead of restarting from their initial values; a
+        controller with a join manoeuvre joins the new reference from the vehicle's state."""
         self.reference = reference
         self.time_origin = self._fixed_origin = time_origin
+        rejoin = getattr(self.controller, "rejoin", None)
+        if rejoin is not None:
+            self.state = rejoin(self.state)
 
     def set_params(self, controller: TrackingController) -> None:
         """A controller with new gains/limits; its state layout is the same, so it is kept."""
