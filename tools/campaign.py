@@ -14,6 +14,7 @@ What a case draws (defaults in CampaignOptions):
 - ocean current: a direction uniform on the sphere, a magnitude uniform in [0, v_max];
   optionally slowly varying (a sinusoid of period 100–300 s about a base, |v| ≤ v_max).
 - initial offsets: position uniform in a ball of radius r, heading uniform in ±ψ_max.
+The reference is the scenario's, or that of a trajectory mission file (`mission`).
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ class CampaignOptions:
     vehicle: str = str(DEFAULT_VEHICLE)
     config: str = str(DEFAULT_AUTOPILOT)
     profile_dir: str = str(PROFILE_DIR)
+    mission: str | None = None          # trajectory mission file: its reference instead of the scenario's
 
 
 @dataclass(frozen=True)
@@ -187,6 +189,12 @@ def _base(vehicle_file: str, scenario_file: str) -> tuple[VehicleParams, Scenari
     return load_vehicle(vehicle_file), load_scenario(scenario_file)
 
 
+@functools.lru_cache(maxsize=4)
+def _mission_reference(file: str):
+    from autopilot.mission.trajectory_file import load_trajectory_mission
+    return load_trajectory_mission(file).reference
+
+
 @functools.lru_cache(maxsize=8)
 def _controller(profile: str, config_file: str, profile_dir: str):
     return make_controller(profile, config_file, profile_dir)
@@ -197,8 +205,9 @@ def case_run(profile: str, seed: int, index: int, options: CampaignOptions) -> t
     vehicle, scenario = _base(options.vehicle, options.scenario)
     case = make_case(seed, index, vehicle, scenario, options)
     controller = _controller(profile, options.config, options.profile_dir)
+    reference = _mission_reference(options.mission) if options.mission else None
     run = run_closed_loop(controller, case.vehicle, case.scenario, duration=options.duration,
-                          control_hz=options.control_hz, name=profile)
+                          control_hz=options.control_hz, reference=reference, name=profile)
     return case, run
 
 

@@ -96,6 +96,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--heading-offset", type=_nonneg, default=10.0, metavar="DEG",
                    help="largest initial heading offset, deg (default 10)")
     p.add_argument("--duration", type=_positive(float), metavar="S", help="simulated seconds (default: the scenario's)")
+    p.add_argument("--mission", type=Path, metavar="FILE",
+                   help="fly this trajectory mission (config/missions/*.toml, as auv-autopilot --mission) "
+                        "instead of the scenario's reference; the scenario still gives the start and current")
     add_run_files(p)
     p.set_defaults(func=run)
 
@@ -126,11 +129,14 @@ def run(args: argparse.Namespace) -> int:
     profiles = list(dict.fromkeys(args.profile or ["tuned"]))
     for name in profiles:
         load_profile(name, args.config, args.profile_dir)       # bad files fail here, with file and key
+    if args.mission is not None:
+        from autopilot.mission.trajectory_file import load_trajectory_mission
+        load_trajectory_mission(args.mission)                   # likewise for the mission file
     options = CampaignOptions(
         model_error=args.model_error, current_max=args.current_max, varying_current=args.varying_current,
         position_offset=args.position_offset, heading_offset_deg=args.heading_offset, duration=args.duration,
         scenario=str(args.scenario), vehicle=str(args.vehicle), config=str(args.config),
-        profile_dir=str(args.profile_dir))
+        profile_dir=str(args.profile_dir), mission=None if args.mission is None else str(args.mission))
     indices = [args.only] if args.only is not None else range(args.first, args.first + args.runs)
     task_list = tasks(profiles, args.seed, indices, options)
     workers = args.workers or os.cpu_count() or 1
