@@ -10,6 +10,7 @@ from pathlib import Path
 
 from autopilot.config_io import ConfigError, Table
 from autopilot.mission.validation import Envelope, envelope_from_table
+from autopilot.control.join import JoinParams
 from autopilot.control.params import (DERIVATIVE_MODES, ControlModel, ControllerParams, DerivativeOptions,
                                       InnerGains, IntegratorParams, Limits, OuterGains)
 
@@ -134,6 +135,12 @@ def _limits(t: Table) -> Limits:
                   torque_max=t.vector("torque_max", positive=True))
 
 
+def _join(t: Table) -> JoinParams:
+    return JoinParams(enabled=t.boolean("enabled", False), speed=t.number("speed", 1.0, positive=True),
+                      ramp=t.number("ramp", 5.0, positive=True), tau=t.number("tau", 3.0, positive=True),
+                      lead=t.number("lead", 0.5, nonneg=True))
+
+
 def _derivatives(t: Table) -> DerivativeOptions:
     mode = t.string("f_p_dot", "model", choices=DERIVATIVE_MODES)
     return DerivativeOptions(f_p_dot=DERIVATIVE_MODES.index(mode),
@@ -142,20 +149,22 @@ def _derivatives(t: Table) -> DerivativeOptions:
 
 PROFILES = ("paper", "tuned", "simple", "baseline")
 """Controller profiles ([controller] profile; autopilot.control.profiles.PROFILE_NAMES)."""
-CONFIG_PROFILE_DEFAULT = "paper"
-"""[controller] profile when the key is absent (the issue's `tuned` has not passed its
-robustness proof yet: docs/controller.md, "Comparison of profiles")."""
+CONFIG_PROFILE_DEFAULT = "tuned"
+"""[controller] profile when the key is absent: the most accurate profile, proven robust
+(docs/controller.md, "Comparison of profiles")."""
 
 
 def controller_from_table(root: Table) -> ControllerParams:
     """ControllerParams from the tables of an autopilot.toml (or a profile with the same keys)."""
     sections = {name: root.table(name) for name in
                 ("model", "controller", "gains", "integrator", "inner", "derivatives", "limits")}
+    sections["join"] = root.table("join", required=False)
     ctl = sections["controller"]
     params = ControllerParams(
         model=_model(sections["model"]), gains=_gains(sections["gains"]),
         integrator=_integrator(sections["integrator"]), inner=_inner(sections["inner"]),
         limits=_limits(sections["limits"]), derivatives=_derivatives(sections["derivatives"]),
+        join=_join(sections["join"]),
         law=ctl.string("law", "proposed", choices=("proposed", "simple")),
         use_integral=ctl.boolean("integral", True))
     ctl.string("profile", CONFIG_PROFILE_DEFAULT, choices=PROFILES)   # read by load_autopilot_config

@@ -30,8 +30,7 @@ from autopilot.control.params import ControllerParams
 PROFILE_DIR = CONFIG_DIR / "profiles"
 PROFILE_NAMES = PROFILES
 DEFAULT_PROFILE = "tuned"
-"""The issue's default for missions; config/autopilot.toml still says `paper`
-(CONFIG_PROFILE_DEFAULT) while tuned fails its robustness proof (docs/controller.md)."""
+"""The default for missions (config/autopilot.toml and CONFIG_PROFILE_DEFAULT say the same)."""
 PROFILE_PARAM = "controller.profile"
 PROFILE_PARAM_ID = "CTL_PROFILE"
 """MAVLink parameter id (≤ 16 characters): an integer index into PROFILE_NAMES."""
@@ -39,7 +38,7 @@ PROFILE_PARAM_ID = "CTL_PROFILE"
 _DERIVED = {"simple": ("paper", {"controller": {"law": "simple"}})}
 """Profiles that are another profile's file with a few keys changed."""
 
-_CONTROLLER_TABLES = ("model", "controller", "gains", "integrator", "inner", "derivatives", "limits")
+_CONTROLLER_TABLES = ("model", "controller", "gains", "integrator", "inner", "derivatives", "limits", "join")
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import math
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -15,12 +17,13 @@ from autopilot.control.conditions import check_gain_conditions
 from autopilot.control.controller import pack_params
 from autopilot.control.profiles import (PROFILE_NAMES, load_profile, make_controller, profile_index,
                                         profile_name)
-from auv_tools.campaign import (CampaignOptions, make_case, run_campaign, summarize, tasks)
+from auv_tools.campaign import (CampaignOptions, case_run, make_case, run_campaign, summarize, tasks)
 from auv_tools.closed_loop import run_closed_loop
 from auv_tools.metrics import compute_metrics
 from simulator.scenario import load_scenario
 from simulator.vehicle import load_vehicle
 
+ROOT = Path(__file__).resolve().parents[2]
 VEHICLE = load_vehicle()
 SCENARIO = load_scenario()
 SHORT = CampaignOptions(duration=12.0)      # short cases: the execution paths, not the figures
@@ -61,6 +64,18 @@ def test_tuned_settles_faster_than_paper_and_baseline_and_is_accurate(section_iv
     tuned = section_iv["tuned"]
     assert tuned["max_err_last_50s"] < 3e-3, f"tuned steady error {tuned['max_err_last_50s'] * 1e3:.2f} mm (≥ 3 mm)"
     assert tuned["max_roll_deg"] < 5.0, f"tuned roll peak {tuned['max_roll_deg']:.1f}° (≥ 5°)"
+
+
+HARD_TUNING_CASES = [(2026, 20), (2027, 18), (2027, 59), (2027, 195)]
+"""Tuning-seed vehicles (heavy sway added mass, weak yaw damping) on which the earlier tuned
+gains settled tail first or looped round the circle (docs/controller.md)."""
+
+
+@pytest.mark.parametrize("seed,index", HARD_TUNING_CASES)
+def test_tuned_flies_the_hard_tuning_cases_forward(seed, index):
+    row = run_campaign(tasks(["tuned"], seed, [index], CampaignOptions()), workers=1)[0]
+    assert row["converged"] and not row["loss_of_control"], f"case {seed}:{index}: {row['loss_reason']}"
+    assert row["max_roll_deg"] < 10.0 and row["settle_time_0p1"] < 100.0, row
 
 
 def test_cases_are_reproducible_and_draw_valid_vehicles():
@@ -115,6 +130,23 @@ def test_auv_campaign_end_to_end(tmp_path, capsys):
     assert (tmp_path / "results.csv").read_text().count("\n") == 1 + 4, "CSV: a header and one row per case"
     for png in ("histograms.png", "worst_tuned.png", "worst_baseline.png"):
         assert (tmp_path / png).stat().st_size > 1000, f"{png} missing or empty"
+
+
+def test_campaign_flies_a_trajectory_mission_file(tmp_path, capsys):
+    """--mission: the mission's reference, not the scenario's (a starboard circle here), and a
+    waypoint mission (not a trajectory) is refused with the file named."""
+    from auv_tools.cli import main
+
+    mission = tmp_path / "starboard.toml"
+    mission.write_text((ROOT / "config" / "missions" / "paper_circle.toml").read_text()
+                       .replace('turn = "port"', 'turn = "starboard"'))
+    opts = CampaignOptions(duration=12.0, mission=str(mission))
+    case, run = case_run("tuned", 3, 0, opts)
+    _, plain = case_run("tuned", 3, 0, SHORT)
+    assert run.xi_r[-1, 1] > 0.5 and plain.xi_r[-1, 1] < -0.5, "starboard turns east, the paper's circle west"
+    assert main(["campaign", "--runs", "1", "--seed", "3", "--workers", "1", "--duration", "5", "--no-figures",
+                 "--out", str(tmp_path), "--mission", str(ROOT / "config" / "missions" / "box.toml")]) == 2
+    assert "box.toml" in capsys.readouterr().err
 
 
 def test_auv_compare_json(tmp_path, capsys):

@@ -36,6 +36,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from autopilot.config import load_autopilot_config  # noqa: E402
+from autopilot.control.profiles import controller_for  # noqa: E402
 from autopilot.runtime.tick_log import read_tick_log  # noqa: E402
 from auv_tools.closed_loop import run_closed_loop  # noqa: E402
 from auv_tools.logs import STATE_COLUMNS, read_log_record  # noqa: E402
@@ -86,10 +87,10 @@ def lockstep_runs(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def in_process():
-    """The reference: the same controller and plant in one process, 100 s plus the tick at
+    """The reference: the same controller (the configured profile) and plant in one process, 100 s plus the tick at
     100 s (the autopilot logs its answer to the frame at t = 100 s too)."""
     scenario = load_scenario()
-    return run_closed_loop(CONFIG.controller, load_vehicle(), scenario, duration=ACCURACY_S + 0.01,
+    return run_closed_loop(controller_for(CONFIG), load_vehicle(), scenario, duration=ACCURACY_S + 0.01,
                            control_hz=CONFIG.rates.control_hz, physics_hz=DEFAULT_PHYSICS_HZ)
 
 
