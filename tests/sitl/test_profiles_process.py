@@ -67,14 +67,14 @@ def test_ctl_profile_switches_disarmed_refused_armed_and_persists(tmp_path):
         g = pair.gcs
         assert g.recv("HEARTBEAT", 10.0) is not None, "no HEARTBEAT"
         values = g.params()
-        assert values["CTL_PROFILE"][0] == PROFILE_NAMES.index("paper"), values.get("CTL_PROFILE")
+        assert values["CTL_PROFILE"][0] == PROFILE_NAMES.index("tuned"), values.get("CTL_PROFILE")  # the default
 
         baseline = float(PROFILE_NAMES.index("baseline"))
         echo = g.set_param("CTL_PROFILE", baseline)
         assert echo is not None and echo.param_value == baseline, f"disarmed: wanted {baseline} echoed, got {echo}"
         assert echo.param_type == M.MAV_PARAM_TYPE_REAL32
-        announced = any(m.get_type() == "STATUSTEXT" and "paper -> baseline" in m.text for m in g.seen)
-        assert announced or g.statustext("paper -> baseline", 3.0) is not None, \
+        announced = any(m.get_type() == "STATUSTEXT" and "tuned -> baseline" in m.text for m in g.seen)
+        assert announced or g.statustext("tuned -> baseline", 3.0) is not None, \
             "no STATUSTEXT announcing the profile switch"
 
         echo = g.set_param("CTL_PROFILE", 1.5)
@@ -82,7 +82,7 @@ def test_ctl_profile_switches_disarmed_refused_armed_and_persists(tmp_path):
 
         ack = g.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=10.0)
         assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, f"arm: {ack}"
-        echo = g.set_param("CTL_PROFILE", float(PROFILE_NAMES.index("tuned")))
+        echo = g.set_param("CTL_PROFILE", float(PROFILE_NAMES.index("paper")))
         assert echo is not None and echo.param_value == baseline, f"armed: wanted the old {baseline} echoed, got {echo}"
         text = g.statustext("CTL_PROFILE", 3.0)
         assert text is not None and "armed" in text.text, f"armed: wanted a STATUSTEXT saying why, got {text}"
