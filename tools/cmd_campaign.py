@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -20,6 +19,7 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, 
                            TimeRemainingColumn)
 from rich.table import Table as RichTable
 
+from autopilot.argtypes import fraction, nonneg_float, positive_float, positive_int
 from autopilot.control.profiles import PROFILE_NAMES
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from auv_tools.run_options import add_run_files
@@ -36,49 +36,17 @@ Exit status 0 when the campaign ran (failing cases are results: see the summary)
 --strict if any case did not converge or files could not be written, 2 on bad arguments."""
 
 
-def _positive(kind):
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a {kind.__name__}, got {text!r}") from None
-        if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
-        return value
-    return parse
-
-
-def _fraction(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text!r}")
-    return value
-
-
-def _nonneg(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text!r}")
-    return value
-
-
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("campaign", help="randomised robustness campaign of controller profiles",
                               description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--runs", type=_positive(int), default=20, metavar="N", help="cases per profile (default 20)")
+    p.add_argument("--runs", type=positive_int, default=20, metavar="N", help="cases per profile (default 20)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="campaign seed (default 0)")
     p.add_argument("--first", type=int, default=0, metavar="I", help="index of the first case (default 0)")
     p.add_argument("--only", type=int, metavar="I", help="run case I of the seed alone (reproduce one case)")
     p.add_argument("--profile", action="append", choices=PROFILE_NAMES, metavar="NAME",
                    help=f"profile, repeatable ({', '.join(PROFILE_NAMES)}; default: tuned)")
     par = p.add_mutually_exclusive_group()
-    par.add_argument("--workers", type=_positive(int), metavar="K",
+    par.add_argument("--workers", type=positive_int, metavar="K",
                      help=f"local worker processes (default: all cores, {os.cpu_count()}); 1 runs in-process")
     par.add_argument("--dask", metavar="ADDRESS", help="run on the Dask scheduler at ADDRESS (tcp://host:8786)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
@@ -86,16 +54,16 @@ def add_parser(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--no-figures", action="store_true", help="do not write PNG figures")
     p.add_argument("--strict", action="store_true", help="exit 1 if any case did not converge")
-    p.add_argument("--model-error", type=_fraction, default=0.3, metavar="E",
+    p.add_argument("--model-error", type=fraction, default=0.3, metavar="E",
                    help="relative model error of each entry (default 0.3: ±30 %%)")
-    p.add_argument("--current-max", type=_nonneg, default=0.3, metavar="V",
+    p.add_argument("--current-max", type=nonneg_float, default=0.3, metavar="V",
                    help="largest ocean current, m/s (default 0.3)")
     p.add_argument("--varying-current", action="store_true", help="slowly varying current (periods 100–300 s)")
-    p.add_argument("--position-offset", type=_nonneg, default=5.0, metavar="M",
+    p.add_argument("--position-offset", type=nonneg_float, default=5.0, metavar="M",
                    help="radius of the initial position offset ball, m (default 5)")
-    p.add_argument("--heading-offset", type=_nonneg, default=10.0, metavar="DEG",
+    p.add_argument("--heading-offset", type=nonneg_float, default=10.0, metavar="DEG",
                    help="largest initial heading offset, deg (default 10)")
-    p.add_argument("--duration", type=_positive(float), metavar="S", help="simulated seconds (default: the scenario's)")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="simulated seconds (default: the scenario's)")
     p.add_argument("--mission", type=Path, metavar="FILE",
                    help="fly this trajectory mission (config/missions/*.toml, as auv-autopilot --mission) "
                         "instead of the scenario's reference; the scenario still gives the start and current")
