@@ -44,6 +44,8 @@ DIAG_FIELDS = (
 )
 N_DIAG = len(DIAG_FIELDS)
 STATE_SIZE = 24
+JOIN_STATE = slice(16, STATE_SIZE)
+"""The join manoeuvre's part of ControllerState.x (phase, elapsed, e₀, w₀)."""
 
 
 class Measurement(NamedTuple):
@@ -125,9 +127,9 @@ def _rotate_on_sphere(u, Omega_u, dt):
 @njit(cache=True)
 def _join(join, J, xi, R, v, xi_r, v_r, a_r, j_r, dt):
     """The virtual reference ξ_v = ξ_r + e of the join manoeuvre and the next join state J."""
-    J_next = J.copy()
     if not join.enabled or J[0] == 2.0:
-        return xi_r, v_r, a_r, j_r, J_next, 0.0
+        return xi_r, v_r, a_r, j_r, J, 0.0                      # the caller copies J into S_next
+    J_next = J.copy()
     if J[0] == 0.0:                                             # engage: capture e₀ and w₀
         J_next[0] = 1.0
         J_next[1] = 0.0
@@ -327,7 +329,7 @@ class TrackingController:
         """`state` with the join manoeuvre restarted: the next tick joins the (new) reference
         from where the vehicle is (a mode change hands over a new reference)."""
         x = state.x.copy()
-        x[16:24] = 0.0
+        x[JOIN_STATE] = 0.0
         return ControllerState(x)
 
     def outer(self, state: ControllerState, meas: Measurement, ref: ReferenceSample,
