@@ -2,7 +2,8 @@
 
     .venv/bin/python -m auv_tools.bench_control [--repeats 5]
 
-Prints the median µs per controller step (outer + inner, both laws, on states recorded along
+Prints the median µs per controller step (outer + inner: both laws on the paper's gains, and
+the tuned profile with its join manoeuvre, on states recorded along
 the paper scenario) and the in-process real-time factor of the 200 s Section IV run.
 """
 
@@ -14,14 +15,15 @@ import time
 
 from autopilot.config import load_autopilot_config
 from autopilot.control.controller import Measurement, TrackingController
+from autopilot.control.params import ControllerParams
+from autopilot.control.profiles import load_profile
 from autopilot.geometry import quat_to_rot
 from auv_tools.closed_loop import reference_for, run_closed_loop
 from simulator.scenario import load_scenario
 from simulator.vehicle import load_vehicle
 
 
-def step_times_us(law: str, repeats: int) -> list[float]:
-    params = load_autopilot_config().controller._replace(law=law)
+def step_times_us(params: ControllerParams, repeats: int) -> list[float]:
     scenario, vehicle = load_scenario(), load_vehicle()
     run = run_closed_loop(params, vehicle, scenario, duration=60.0)
     ref = reference_for(scenario)
@@ -54,9 +56,12 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)
     run_closed_loop(load_autopilot_config().controller, load_vehicle(), load_scenario(), duration=0.1)
-    for law in ("proposed", "simple"):
-        times = step_times_us(law, args.repeats)
-        print(f"controller step ({law}): median {statistics.median(times):.1f} µs "
+    paper = load_autopilot_config().controller
+    cases = {"proposed": paper, "simple": paper._replace(law="simple"),
+             "tuned profile, join on": load_profile("tuned").params}
+    for name, params in cases.items():
+        times = step_times_us(params, args.repeats)
+        print(f"controller step ({name}): median {statistics.median(times):.1f} µs "
               f"(min {min(times):.1f}, max {max(times):.1f}, {args.repeats} passes)")
     rtf = closed_loop_rtf(args.repeats)
     print(f"in-process closed loop, 200 s paper scenario: median {statistics.median(rtf):.0f}× real time "
