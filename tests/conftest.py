@@ -8,7 +8,7 @@ import pytest
 @pytest.fixture(scope="session", autouse=True)
 def _warm_numba_cache():
     from autopilot.config import load_autopilot_config
-    from auv_tools.closed_loop import run_closed_loop
+    from auv_tools.offline.closed_loop import run_closed_loop
     from simulator.scenario import load_scenario
     from simulator.vehicle import load_vehicle
 

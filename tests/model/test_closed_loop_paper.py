@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from autopilot.config import load_autopilot_config
-from auv_tools.closed_loop import nominal_vehicle, run_closed_loop
-from auv_tools.metrics import compute_metrics
+from auv_tools.offline.closed_loop import nominal_vehicle, run_closed_loop
+from auv_tools.offline.metrics import compute_metrics
 from simulator.scenario import Current, load_scenario
 from simulator.vehicle import load_vehicle
 

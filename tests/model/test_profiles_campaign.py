@@ -17,9 +17,9 @@ from autopilot.control.conditions import check_gain_conditions
 from autopilot.control.controller import pack_params
 from autopilot.control.profiles import (PROFILE_NAMES, load_profile, make_controller, profile_index,
                                         profile_name)
-from auv_tools.campaign import (CampaignOptions, case_run, make_case, run_campaign, summarize, tasks)
-from auv_tools.closed_loop import run_closed_loop
-from auv_tools.metrics import compute_metrics
+from auv_tools.offline.campaign import (CampaignOptions, case_run, make_case, run_campaign, summarize, tasks)
+from auv_tools.offline.closed_loop import run_closed_loop
+from auv_tools.offline.metrics import compute_metrics
 from simulator.scenario import load_scenario
 from simulator.vehicle import load_vehicle
 

@@ -1,7 +1,7 @@
 """SITL tier: `auv-sim run` and `auv-autopilot` as two real processes on loopback.
 
 - Lockstep over MAVLink and over Zenoh: the paper scenario's |ξ̃| at 100 s matches the
-  in-process closed loop (tools/closed_loop.py, same config, plant at the simulator's 200 Hz
+  in-process closed loop (auv_tools/offline/closed_loop.py, same config, plant at the simulator's 200 Hz
   physics rate) to within 1 mm, and a repeat (of the first 30 s, to keep the file short)
   gives bit-for-bit the same log columns (state, reference, commands, flags, failsafe).
   How close: MAVLink ODOMETRY carries float32, so the controller sees the state rounded to
@@ -17,7 +17,7 @@
   port is a new epoch, flown from its start. Malformed datagrams and foreign-system frames sent to the autopilot's port are
   ignored and counted, and the flight goes on.
 
-The layouts and start order are in tools/sitl_pair.py: the autopilot listens (udpin) and
+The layouts and start order are in auv_tools/sitl_pair.py: the autopilot listens (udpin) and
 starts first, except in the restart test, where the simulator listens on a fixed port.
 """
 
@@ -38,8 +38,8 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 from autopilot.config import load_autopilot_config  # noqa: E402
 from autopilot.control.profiles import controller_for  # noqa: E402
 from autopilot.runtime.tick_log import read_tick_log  # noqa: E402
-from auv_tools.closed_loop import run_closed_loop  # noqa: E402
-from auv_tools.logs import STATE_COLUMNS, read_log_record  # noqa: E402
+from auv_tools.offline.closed_loop import run_closed_loop  # noqa: E402
+from auv_tools.offline.logs import STATE_COLUMNS, read_log_record  # noqa: E402
 from auv_tools.sitl_pair import Flight, FlightSpec  # noqa: E402
 from simulator.model import DEFAULT_PHYSICS_HZ  # noqa: E402
 from simulator.scenario import load_scenario  # noqa: E402

@@ -10,7 +10,7 @@ import math
 
 import pytest
 
-from auv_tools import mission_files as mf
+from auv_tools import missions as mf
 from auv_tools.sitl_pair import free_port
 from ground_vehicle import REPO, GroundVehicle, auv
 

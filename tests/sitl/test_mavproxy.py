@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from auv_tools import mission_files as mf
+from auv_tools import missions as mf
 from ground_vehicle import GroundVehicle
 
 MAVPROXY = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent))
@@ -115,7 +115,7 @@ def test_mavproxy_loads_a_mission_downloads_parameters_arms_and_sets_the_mode(ve
         mp.close()
 
     # what the vehicle holds is what MAVProxy sent (its 1e7 scaling truncates, so to 1e-7 deg)
-    from auv_tools.gcs_client import GcsClient
+    from auv_tools.gcs.client import GcsClient
     with GcsClient(vehicle.gcs_url, timeout=10) as client:
         client.wait_heartbeat()
         assert client.telemetry.mode() == "auto", f"mode after `mode 1`: {client.telemetry.mode()}"

@@ -10,7 +10,7 @@ import math
 
 import pytest
 
-from auv_tools import mission_files as mf
+from auv_tools import missions as mf
 from ground_vehicle import REPO, GroundVehicle
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk

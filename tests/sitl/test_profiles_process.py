@@ -17,8 +17,8 @@ from test_gcs import ROOT, M, Pair  # the same processes and ground station
 
 from autopilot.config import load_autopilot_config
 from autopilot.control.profiles import PROFILE_NAMES, controller_for
-from auv_tools.closed_loop import run_closed_loop
-from auv_tools.logs import read_log_record, read_tick_log
+from auv_tools.offline.closed_loop import run_closed_loop
+from auv_tools.offline.logs import read_log_record, read_tick_log
 from simulator.model import DEFAULT_PHYSICS_HZ
 from simulator.scenario import load_scenario
 from simulator.vehicle import load_vehicle

@@ -167,7 +167,7 @@ def test_builders_are_smooth_and_keep_min_speed():
 
 def test_closed_loop_flies_waypoint_mission():
     """The paper controller on the simulated vehicle flies a small mission: every item reached in order."""
-    from auv_tools.closed_loop import run_closed_loop
+    from auv_tools.offline.closed_loop import run_closed_loop
     from autopilot.config import load_autopilot_config
     from autopilot.control.conditions import max_admissible_speed
     from autopilot.geometry import euler_to_quat

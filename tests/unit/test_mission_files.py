@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from auv_tools import mission_files as mf
+from auv_tools import missions as mf
 
 
 def sample_items() -> list[dict]:

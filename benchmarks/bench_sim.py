@@ -1,6 +1,6 @@
 """Benchmark of the simulator: simulated seconds per wall second.
 
-    .venv/bin/python tools/bench_sim.py [--repeats 5] [--duration 200]
+    .venv/bin/python benchmarks/bench_sim.py [--repeats 5] [--duration 200]
 
 1. replay: the 200 s paper scenario at 100 Hz inputs (20 000 rows) through
    `simulator.replay.replay` in-process, CSV parsing and writing excluded and included.

@@ -3,7 +3,7 @@ A refused arm (pre-arm checks) exits 1 with the MAV_RESULT and the vehicle's rea
 
 from __future__ import annotations
 
-from auv_tools.gcs_cli import add_link_options, stderr, with_vehicle
+from auv_tools.commands._vehicle import add_link_options, stderr, with_vehicle
 
 
 def add_parser(subparsers) -> None:

@@ -9,9 +9,9 @@ from pathlib import Path
 
 from auv_tools.cli import EXIT_OK, EXIT_USAGE
 from autopilot.argtypes import finite_float, positive_float
-from auv_tools.gcs_cli import (add_link_options, progress_bar, run_guarded,
+from auv_tools.commands._vehicle import (add_link_options, progress_bar, run_guarded,
                                stderr, with_vehicle)
-from auv_tools.mission_files import (Anchor, MissionFileError, circle_items, describe, file_kind, format_toml,
+from auv_tools.missions import (Anchor, MissionFileError, circle_items, describe, file_kind, format_toml,
                                      helix_items, item_differences, lawnmower_items, read_mission, write_mission)
 
 FORMATS = ".plan (QGroundControl JSON), .waypoints (QGC WPL 110) or .toml (docs/missions-cli.md)"

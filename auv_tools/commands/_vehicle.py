@@ -14,8 +14,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from autopilot.argtypes import positive_float
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
-from auv_tools.gcs_client import DEFAULT_URL, GcsClient, GcsError, LinkError
-from auv_tools.mission_files import MissionFileError
+from auv_tools.gcs.client import DEFAULT_URL, GcsClient, GcsError, LinkError
+from auv_tools.missions import MissionFileError
 
 stderr = Console(stderr=True, highlight=False, soft_wrap=True)
 

@@ -33,8 +33,8 @@ import numpy as np
 from autopilot.config import DEFAULT_AUTOPILOT
 from autopilot.control.profiles import PROFILE_DIR, make_controller
 from autopilot.geometry import euler_to_quat, quat_to_euler
-from auv_tools.closed_loop import RunRecord, run_closed_loop
-from auv_tools.metrics import compute_metrics
+from auv_tools.offline.closed_loop import RunRecord, run_closed_loop
+from auv_tools.offline.metrics import compute_metrics
 from simulator.scenario import DEFAULT_SCENARIO, Current, Scenario, load_scenario
 from simulator.vehicle import DEFAULT_VEHICLE, VehicleParams, load_vehicle
 

@@ -40,10 +40,10 @@ def add_parser(subparsers) -> None:
 def plot_log(log: Path, out: Path | None, *, epoch: int = -1, all_rows: bool = False) -> tuple[dict, list[Path]]:
     """(metrics, figure files) of one log; `out=None` writes no figures. Raises ValueError on a
     file that is not a tick log or has no active rows, OSError when figures cannot be written."""
-    from auv_tools.metrics import json_safe
-    from auv_tools.figures import write_paper_figures
-    from auv_tools.logs import read_log_record
-    from auv_tools.metrics import compute_metrics
+    from auv_tools.offline.metrics import json_safe
+    from auv_tools.offline.figures import write_paper_figures
+    from auv_tools.offline.logs import read_log_record
+    from auv_tools.offline.metrics import compute_metrics
 
     record, summary = read_log_record(log, active_only=True, epoch=epoch)
     if len(record.t) < 2:
@@ -60,7 +60,7 @@ def plot_log(log: Path, out: Path | None, *, epoch: int = -1, all_rows: bool = F
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from auv_tools.cmd_paper import metrics_table
+    from auv_tools.commands.paper import metrics_table
 
     err = Console(stderr=True)
     try:

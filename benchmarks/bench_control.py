@@ -1,6 +1,6 @@
 """Benchmark of the control step and of the in-process closed loop.
 
-    .venv/bin/python -m auv_tools.bench_control [--repeats 5]
+    .venv/bin/python benchmarks/bench_control.py [--repeats 5]
 
 Prints the median µs per controller step (outer + inner: both laws on the paper's gains, and
 the tuned profile with its join manoeuvre, on states recorded along
@@ -18,7 +18,7 @@ from autopilot.control.controller import Measurement, TrackingController
 from autopilot.control.params import ControllerParams
 from autopilot.control.profiles import load_profile
 from autopilot.geometry import quat_to_rot
-from auv_tools.closed_loop import reference_for, run_closed_loop
+from auv_tools.offline.closed_loop import reference_for, run_closed_loop
 from simulator.scenario import load_scenario
 from simulator.vehicle import load_vehicle
 

@@ -21,7 +21,7 @@ from autopilot.argtypes import positive_float
 from autopilot.config import load_autopilot_config
 from autopilot.control.profiles import PROFILE_NAMES
 from auv_tools.cli import EXIT_FAILED, EXIT_OK
-from auv_tools.run_options import add_output_options, add_run_files, run_profiles
+from auv_tools.commands._run import add_output_options, add_run_files, run_profiles
 from simulator.scenario import load_scenario
 from simulator.vehicle import load_vehicle
 
@@ -122,8 +122,8 @@ def run(args: argparse.Namespace) -> int:
     # The controller, simulator and matplotlib load here, not at import: `auv --help` and the
     # other subcommands stay fast and do not depend on them.
     from autopilot.control.profiles import load_profile
-    from auv_tools.figures import write_paper_figures
-    from auv_tools.metrics import compute_metrics, json_safe
+    from auv_tools.offline.figures import write_paper_figures
+    from auv_tools.offline.metrics import compute_metrics, json_safe
 
     err = Console(stderr=True)
     config = load_autopilot_config(args.config)

@@ -15,7 +15,7 @@ from rich.table import Table
 
 from auv_tools.cli import EXIT_OK
 from autopilot.argtypes import positive_float
-from auv_tools.gcs_cli import add_link_options, with_vehicle
+from auv_tools.commands._vehicle import add_link_options, with_vehicle
 
 #: NAMED_VALUE_FLOAT names the autopilot sends for the tracking error |ξ̃| (m), first found wins.
 TRACKING_ERROR_NAMES = ("xi_err", "trk_err", "err_norm")

@@ -39,7 +39,7 @@ def run_profiles(profiles: dict, vehicle, scenario, duration: float, err, contro
     import time
 
     from autopilot.control.conditions import check_gain_conditions
-    from auv_tools.closed_loop import reference_for, run_closed_loop
+    from auv_tools.offline.closed_loop import reference_for, run_closed_loop
 
     for name, prof in profiles.items():
         if prof.kind == "tracking":

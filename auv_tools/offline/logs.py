@@ -24,7 +24,7 @@ import numpy as np
 
 from autopilot.control.controller import DIAG_FIELDS
 from autopilot.runtime.tick_log import read_tick_log
-from auv_tools.closed_loop import RunRecord
+from auv_tools.offline.closed_loop import RunRecord
 
 STATE_COLUMNS = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "u", "v", "w", "p", "q", "r")
 

@@ -18,7 +18,7 @@ from rich.console import Console
 from autopilot.control.profiles import PROFILE_NAMES
 from autopilot.argtypes import positive_float
 from auv_tools.cli import EXIT_FAILED, EXIT_OK
-from auv_tools.run_options import add_output_options, add_run_files, run_profiles
+from auv_tools.commands._run import add_output_options, add_run_files, run_profiles
 
 DEFAULT_PROFILES = ("paper", "tuned", "baseline")
 DEFAULT_OUT = Path("out") / "compare"
@@ -75,8 +75,8 @@ def write_overlay(runs: dict, out: Path) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     from autopilot.control.profiles import load_profile
-    from auv_tools.cmd_paper import metrics_table
-    from auv_tools.metrics import compute_metrics, json_safe
+    from auv_tools.commands.paper import metrics_table
+    from auv_tools.offline.metrics import compute_metrics, json_safe
     from simulator.scenario import load_scenario
     from simulator.vehicle import load_vehicle
 

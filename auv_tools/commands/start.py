@@ -7,8 +7,8 @@ import time
 
 from auv_tools.cli import EXIT_OK
 from autopilot.argtypes import positive_float
-from auv_tools.gcs_cli import add_link_options, stderr, with_vehicle
-from auv_tools.gcs_client import MODES, GcsTimeout
+from auv_tools.commands._vehicle import add_link_options, stderr, with_vehicle
+from auv_tools.gcs.client import MODES, GcsTimeout
 
 MISSION_STATE_COMPLETE = 5           # MISSION_CURRENT.mission_state (MAVLink MISSION_STATE)
 

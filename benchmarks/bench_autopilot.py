@@ -1,5 +1,5 @@
 """Benchmarks for docs/BENCHMARKS.md, "Autopilot process": `auv-sim run` + `auv-autopilot` as
-two processes on loopback (tools/sitl_pair.py), the paper scenario.
+two processes on loopback (auv_tools/sitl_pair.py), the paper scenario.
 
 (a) Lockstep speed: simulated seconds per wall second of the 200 s paper scenario at
     --speed max, MAVLink and Zenoh interleaved (M, Z, M, Z, ...), --repeats each; the ratio is
@@ -10,10 +10,10 @@ two processes on loopback (tools/sitl_pair.py), the paper scenario.
     tick lateness (start − absolute deadline) p50/p99/max from the log's late_us column,
     missed deadlines and overruns from the autopilot's last status line.
 
-    .venv/bin/python tools/bench_autopilot.py                          # 200 s x 3 each, 60 s real time
-    .venv/bin/python tools/bench_autopilot.py --duration 20 --repeats 1 --rt-duration 10   # quick
+    .venv/bin/python benchmarks/bench_autopilot.py                          # 200 s x 3 each, 60 s real time
+    .venv/bin/python benchmarks/bench_autopilot.py --duration 20 --repeats 1 --rt-duration 10   # quick
 
-Link latency (state published → setpoint back) is tools/bench_links.py's round trip.
+Link latency (state published → setpoint back) is benchmarks/bench_links.py's round trip.
 """
 
 from __future__ import annotations

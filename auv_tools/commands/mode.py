@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from auv_tools.gcs_cli import add_link_options, stderr, with_vehicle
-from auv_tools.gcs_client import MODES
+from auv_tools.commands._vehicle import add_link_options, stderr, with_vehicle
+from auv_tools.gcs.client import MODES
 
 
 def add_parser(subparsers) -> None:

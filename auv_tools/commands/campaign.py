@@ -1,4 +1,4 @@
-"""`auv campaign`: randomised robustness campaigns of controller profiles (auv_tools.campaign).
+"""`auv campaign`: randomised robustness campaigns of controller profiles (auv_tools.offline.campaign).
 
 Local processes by default, a Dask cluster with --dask ADDRESS; a progress bar with an ETA on
 stderr; a table (or --json summary) on stdout; CSV of every case and PNG figures in --out.
@@ -22,7 +22,7 @@ from rich.table import Table as RichTable
 from autopilot.argtypes import fraction, nonneg_float, positive_float, positive_int
 from autopilot.control.profiles import PROFILE_NAMES
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
-from auv_tools.run_options import add_run_files
+from auv_tools.commands._run import add_run_files
 
 DEFAULT_OUT = Path("out") / "campaign"
 
@@ -91,7 +91,7 @@ def summary_table(name: str, s: dict) -> RichTable:
 
 def run(args: argparse.Namespace) -> int:
     from autopilot.control.profiles import load_profile
-    from auv_tools.campaign import CampaignOptions, run_campaign, summarize, tasks, write_csv, write_figures
+    from auv_tools.offline.campaign import CampaignOptions, run_campaign, summarize, tasks, write_csv, write_figures
 
     err = Console(stderr=True)
     profiles = list(dict.fromkeys(args.profile or ["tuned"]))

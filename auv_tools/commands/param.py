@@ -8,7 +8,7 @@ import argparse
 import fnmatch
 
 from autopilot.argtypes import finite_float
-from auv_tools.gcs_cli import add_link_options, progress_bar, stderr, with_vehicle
+from auv_tools.commands._vehicle import add_link_options, progress_bar, stderr, with_vehicle
 
 
 def add_parser(subparsers) -> None:

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # One entry point for a fresh machine: creates .venv, installs the project, then
-#   tools/dev.sh demo [auv demo options]   flies the paper mission: simulator + autopilot + live telemetry
-#   tools/dev.sh test [pytest options]     runs the test suite
+#   ./dev.sh demo [auv demo options]   flies the paper mission: simulator + autopilot + live telemetry
+#   ./dev.sh test [pytest options]     runs the test suite
 set -euo pipefail
-here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 cd "$here"
 python="${PYTHON:-python3}"
 venv="$here/.venv"
@@ -22,5 +22,5 @@ shift || true
 case "$cmd" in
   demo) exec "$venv/bin/auv" demo "$@" ;;
   test) exec "$venv/bin/python" -m pytest "$@" ;;
-  *) echo "usage: tools/dev.sh demo|test [options]" >&2; exit 2 ;;
+  *) echo "usage: ./dev.sh demo|test [options]" >&2; exit 2 ;;
 esac

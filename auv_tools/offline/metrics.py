@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from auv_tools.closed_loop import RunRecord
+from auv_tools.offline.closed_loop import RunRecord
 
 ERR_TIMES = (20.0, 40.0, 60.0, 100.0, 200.0)
 

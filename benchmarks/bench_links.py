@@ -10,8 +10,8 @@
     the absolute deadline, tick-to-tick period error, missed deadlines and overruns, and the
     CPU the spin costs. --compare-sleep repeats it with the spin off (asyncio.sleep only).
 
-    .venv/bin/python tools/bench_links.py                     # 60 s scheduler run, 2000 round trips
-    .venv/bin/python tools/bench_links.py --duration 5 --count 300
+    .venv/bin/python benchmarks/bench_links.py                     # 60 s scheduler run, 2000 round trips
+    .venv/bin/python benchmarks/bench_links.py --duration 5 --count 300
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """`auv demo`: the simulator and the autopilot as two processes on loopback, flying the paper's
-scenario, with live progress, then the log, figures and metrics (tools/sitl_pair.py starts
+scenario, with live progress, then the log, figures and metrics (auv_tools/sitl_pair.py starts
 and stops the processes)."""
 
 from __future__ import annotations
@@ -150,7 +150,7 @@ def _write_child_logs(flight, out: Path) -> None:
 
 def _fly_uploaded_mission(items: list[dict], gcs_url: str, err) -> None:
     """Upload, arm, AUTO, start through the GCS link: the path `auv mission upload` etc. take."""
-    from auv_tools.gcs_client import GcsClient
+    from auv_tools.gcs.client import GcsClient
 
     with GcsClient(gcs_url, timeout=10.0) as client:
         with err.status(f"uploading {len(items)} mission items, arming, AUTO, MISSION_START over {gcs_url}"):
@@ -165,8 +165,8 @@ def _fly_uploaded_mission(items: list[dict], gcs_url: str, err) -> None:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from auv_tools.cmd_paper import metrics_table
-    from auv_tools.cmd_plot import plot_log
+    from auv_tools.commands.paper import metrics_table
+    from auv_tools.commands.plot import plot_log
     from auv_tools.sitl_pair import ChildFailed, Flight, FlightSpec
 
     err = Console(stderr=True)
@@ -179,7 +179,7 @@ def run(args: argparse.Namespace) -> int:
     log_path = out / "run.auvlog"
     plan_items, gcs_port = None, None
     if args.plan is not None:
-        from auv_tools.mission_files import MissionFileError, read_mission
+        from auv_tools.missions import MissionFileError, read_mission
         from auv_tools.sitl_pair import free_port
         try:
             plan_items = read_mission(args.plan)
@@ -212,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
         for child in (flight.autopilot, flight.sim):
             child.on_line(lambda stream, when, line, c=child: statuses.put((c.name, stream, line)))
         if plan_items is not None:
-            from auv_tools.gcs_client import GcsError
+            from auv_tools.gcs.client import GcsError
             try:
                 _fly_uploaded_mission(plan_items, f"udpin:127.0.0.1:{gcs_port}", err)
             except GcsError as exc:

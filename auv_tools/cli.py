@@ -1,8 +1,9 @@
 """`auv`: the operator's command. This module holds only the parser and the dispatch.
 
-Each subcommand lives in its own module `auv_tools/cmd_<name>.py` with a function
+Each subcommand lives in its own module of `auv_tools/commands/` with a function
 `add_parser(subparsers)` that adds its parser and sets `func=run(args) -> int` as default;
-modules are found by name, so a new subcommand is one new file and no edit here.
+every module there whose name does not start with "_" is a command (the "_" modules are what
+several commands share), so a new subcommand is one new file and no edit here.
 
 Exit codes: 0 success, 1 the command ran but failed (e.g. a run diverged, a file could not be
 written), 2 bad arguments or configuration (the message names the file and key).
@@ -14,7 +15,6 @@ import argparse
 import importlib
 import pkgutil
 import sys
-from pathlib import Path
 
 from autopilot.config_io import ConfigError
 
@@ -22,14 +22,12 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 
-COMMAND_PREFIX = "cmd_"
-
-
 def command_modules() -> list[str]:
-    """Names of the subcommand modules next to this one, sorted (the help lists them so)."""
-    here = [str(Path(__file__).resolve().parent)]
-    return sorted(f"{__package__}.{m.name}" for m in pkgutil.iter_modules(here)
-                  if m.name.startswith(COMMAND_PREFIX))
+    """Names of the subcommand modules, sorted (the help lists them so)."""
+    from auv_tools import commands
+
+    return sorted(f"{commands.__name__}.{m.name}" for m in pkgutil.iter_modules(commands.__path__)
+                  if not m.name.startswith("_"))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 from matplotlib.figure import Figure
 
-from auv_tools.closed_loop import RunRecord
+from auv_tools.offline.closed_loop import RunRecord
 
 DPI = 110
 AXES = ("x", "y", "z")
