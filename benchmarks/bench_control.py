@@ -16,7 +16,7 @@ import time
 from autopilot.config import load_autopilot_config
 from autopilot.control.controller import Measurement, TrackingController
 from autopilot.control.params import ControllerParams
-from autopilot.control.profiles import load_profile
+from autopilot.config.profiles import load_profile
 from autopilot.geometry import quat_to_rot
 from auv_tools.offline.closed_loop import reference_for, run_closed_loop
 from simulator.scenario import load_scenario

@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from autopilot.links.factory import open_transport
-from autopilot.links.vehicle_bus import ActuatorFrame, StateFrame
+from autopilot.frames import ActuatorFrame, StateFrame
 from autopilot.runtime.scheduler import RealTimeScheduler
 from auv_tools.sitl_pair import free_port
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.links.mavlink import MavlinkTransport
-from autopilot.links.vehicle_bus import ActuatorFrame
+from autopilot.frames import ActuatorFrame
 from auv_tools.sitl_pair import free_port
 from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
 from simulator.replay import read_inputs, replay, write_states

@@ -23,7 +23,8 @@ from typing import Callable, TextIO
 
 import numpy as np
 
-from autopilot.links.vehicle_bus import ActuatorFrame, StateFrame, Transport
+from autopilot.frames import ActuatorFrame, StateFrame
+from autopilot.links.vehicle_bus import Transport
 from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
 from simulator.scenario import Scenario
 

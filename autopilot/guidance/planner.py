@@ -1,4 +1,4 @@
-"""Missions (and the autopilot's modes) turned into smooth references that start at the vehicle.
+"""The modes' references, and the leg solver and path builder that missions are planned with.
 
 Geometry: the path passes *through* each waypoint. At a waypoint the vehicle turns (curvature
 blended in over `transition_length_m` up to 1/min_turn_radius, held, blended out) until it
@@ -14,40 +14,16 @@ leg from the vehicle, or the way home, can be: validation rejects the others) fi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import brentq
 
+from autopilot.guidance.envelope import Envelope
 from autopilot.guidance.path import DepthProfile, HorizontalPath, PathReference, Segment, SpeedProfile, wrap
-from autopilot.mission.items import GeodeticOrigin, Mission, item_position_ned, mavlink2
-from autopilot.mission.validation import Envelope, loiter_radius
-
-M = mavlink2
 
 
 class PlanError(ValueError):
     """The mission cannot be turned into a reference from this start (the message says why)."""
-
-
-@dataclass(frozen=True)
-class PlanItem:
-    """Where and when (on the reference) an item is accomplished, for MissionProgress."""
-
-    seq: int
-    command: int
-    point: np.ndarray | None     # NED where it counts as reached (None: DO items, reached with the previous)
-    s: float                     # path arc length of that point, m
-    t: float                     # plan time the reference passes it, s
-    acceptance_radius: float
-
-
-@dataclass(frozen=True)
-class MissionPlan:
-    reference: PathReference
-    items: tuple[PlanItem, ...]  # the items the plan flies through, in order
-    start_seq: int
-    end_action: str
 
 
 # -- leg solving ----------------------------------------------------------------------------
@@ -143,7 +119,9 @@ def _solve_leg(x, y, psi, kappa, goal, env: Envelope):
 
 
 # -- the plan builder -----------------------------------------------------------------------
-class _Builder:
+class PathBuilder:
+    """A path (horizontal curvature, depth and speed profiles) built leg by leg from a pose."""
+
     def __init__(self, position, heading: float, env: Envelope, speed: float):
         p = np.asarray(position, dtype=float)
         self.env = env
@@ -197,80 +175,8 @@ class _Builder:
         return PathReference(self.path, self.depth, self.speed, t0)
 
 
-def _clamp_speed(u: float, env: Envelope) -> float:
+def clamp_speed(u: float, env: Envelope) -> float:
     return min(max(float(u), env.min_speed), env.max_horizontal_speed)
-
-
-def build_mission_plan(mission: Mission, envelope: Envelope, position, heading: float,
-                       origin: GeodeticOrigin | None = None, home=None, t0: float = 0.0,
-                       start_seq: int = 0, speed: float | None = None,
-                       end_action: str | None = None) -> MissionPlan:
-    """The reference that flies `mission` (already validated) from `start_seq`, starting at the
-    vehicle's NED `position` and `heading` (rad from north) at vehicle time t0. `home` (NED) is
-    where RTL goes (default: the origin at the surface). `speed`: the operator's speed, flown
-    until a DO_CHANGE_SPEED item (default: the speed the items before `start_seq` set, else cruise)."""
-    env = envelope
-    end_action = end_action or env.end_action
-    home = np.zeros(3) if home is None else np.asarray(home, dtype=float)
-    if not 0 <= start_seq <= max(len(mission) - 1, 0):
-        raise PlanError(f"start item {start_seq} is not in the mission of {len(mission)} items")
-    u = env.cruise_speed
-    for item in mission.items[:start_seq]:
-        if item.command == M.MAV_CMD_DO_CHANGE_SPEED and item.param2 != -1.0:
-            u = env.cruise_speed if item.param2 == -2.0 else item.param2
-    # An operator's speed (DO_CHANGE_SPEED) holds until the mission's next DO_CHANGE_SPEED item.
-    b = _Builder(position, heading, env, _clamp_speed(speed if speed is not None else u, env))
-    marks: list[tuple[int, int, str, float, float]] = []   # (seq, command, kind, s, acceptance)
-    open_ended = False
-    try:
-        for item in mission.items[start_seq:]:
-            c = item.command
-            if c == M.MAV_CMD_DO_CHANGE_SPEED:
-                if item.param2 != -1.0:
-                    b.speed.change_at(b.s, _clamp_speed(env.cruise_speed if item.param2 == -2.0 else item.param2, env))
-                marks.append((item.seq, c, "do", b.s, 0.0))
-                continue
-            if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-                b.to_point(home)
-                b.depth_to(home[2], b.s)
-                marks.append((item.seq, c, "point", b.s, env.acceptance_radius_m))
-                b.circle_here(env.min_turn_radius_m, 1.0)
-                open_ended = True
-                break
-            p = item_position_ned(item, origin)
-            if c == M.MAV_CMD_NAV_WAYPOINT:
-                b.to_point(p)
-                b.depth_to(p[2], b.s)
-                marks.append((item.seq, c, "point", b.s, item.param2 or env.acceptance_radius_m))
-                continue
-            radius = loiter_radius(item, env)
-            sgn = -1.0 if item.param3 < 0 else 1.0
-            b.to_circle(p, radius, sgn)
-            turns = item.param1 if c == M.MAV_CMD_NAV_LOITER_TURNS else 1.0
-            arc = 2.0 * math.pi * radius * turns
-            b.depth_to(p[2], b.s + arc)
-            if c == M.MAV_CMD_NAV_LOITER_TURNS:
-                b.path.add(arc)
-                marks.append((item.seq, c, "point", b.s, env.acceptance_radius_m))
-            else:
-                marks.append((item.seq, c, "point", b.s + arc, env.acceptance_radius_m))
-                open_ended = True
-                break
-        if not open_ended:
-            if end_action == "rtl":
-                b.to_point(home)
-                b.depth_to(home[2], b.s)
-            elif end_action == "surface":
-                b.depth_to(0.0, b.s)
-    except PlanError as exc:
-        raise PlanError(f"item {item.seq}: {exc}") from None
-    b.forever()
-    ref = b.reference(t0)
-    items = []
-    for seq, c, kind, s, acc in marks:
-        point = ref.position_at_s(s) if kind == "point" else None
-        items.append(PlanItem(seq, c, point, s, b.speed.time_at(s), float(acc)))
-    return MissionPlan(ref, tuple(items), start_seq, end_action)
 
 
 # -- builders for the modes -----------------------------------------------------------------
@@ -279,7 +185,7 @@ def loiter_at(position, heading: float, envelope: Envelope, radius: float | None
     """LOITER: a circle entered from the current pose (a torpedo cannot hover); direction +1 = clockwise."""
     env = envelope
     radius = max(radius or env.min_turn_radius_m, env.min_turn_radius_m)
-    b = _Builder(position, heading, env, _clamp_speed(speed or env.cruise_speed, env))
+    b = PathBuilder(position, heading, env, clamp_speed(speed or env.cruise_speed, env))
     b.circle_here(radius, 1.0 if direction >= 0 else -1.0)
     b.forever()
     return b.reference(t0)
@@ -289,7 +195,7 @@ def surface_from(position, heading: float, envelope: Envelope, speed: float | No
                  t0: float = 0.0) -> PathReference:
     """SURFACE: circle while climbing at the maximum climb angle to depth 0, then loiter there."""
     env = envelope
-    b = _Builder(position, heading, env, _clamp_speed(speed or env.cruise_speed, env))
+    b = PathBuilder(position, heading, env, clamp_speed(speed or env.cruise_speed, env))
     b.depth_to(0.0, 0.0)
     b.circle_here(env.min_turn_radius_m, 1.0)
     b.forever()
@@ -302,7 +208,7 @@ def guided_to(position, heading: float, target, envelope: Envelope, speed: float
     inside the turning circles is reached by the other turn direction; if none works, loiter here."""
     env = envelope
     target = np.asarray(target, dtype=float)
-    b = _Builder(position, heading, env, _clamp_speed(speed or env.cruise_speed, env))
+    b = PathBuilder(position, heading, env, clamp_speed(speed or env.cruise_speed, env))
     try:
         b.to_point(target)
     except PlanError:
@@ -320,8 +226,8 @@ def guided_velocity(position, heading: float, velocity, envelope: Envelope, t0: 
     v = np.asarray(velocity, dtype=float)
     vh = math.hypot(v[0], v[1])
     course = math.atan2(v[1], v[0]) if vh > 1e-6 else heading
-    u = _clamp_speed(vh if vh > 1e-6 else env.min_speed, env)
-    b = _Builder(position, heading, env, u)
+    u = clamp_speed(vh if vh > 1e-6 else env.min_speed, env)
+    b = PathBuilder(position, heading, env, u)
     b._apply(_turn_pieces(wrap(course - heading), 1.0 / env.min_turn_radius_m, env.transition_length_m))
     if abs(v[2]) > 1e-6:
         slope = min(abs(v[2]) / max(vh, 1e-6), env.tan_climb * 0.999)

@@ -36,7 +36,8 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from autopilot.links.vehicle_bus import ActuatorFrame, StateFrame, Transport  # noqa: E402
+from autopilot.frames import ActuatorFrame, StateFrame
+from autopilot.links.vehicle_bus import Transport  # noqa: E402
 
 ESTIMATOR_TYPE_SIM_LOCKSTEP = 0xF0
 ESTIMATOR_TYPE_REALTIME = mavlink2.MAV_ESTIMATOR_TYPE_NAIVE

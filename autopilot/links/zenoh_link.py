@@ -52,7 +52,8 @@ import time
 import numpy as np
 import zenoh
 
-from autopilot.links.vehicle_bus import ActuatorFrame, StateFrame, Transport
+from autopilot.frames import ActuatorFrame, StateFrame
+from autopilot.links.vehicle_bus import Transport
 
 VERSION = 1
 STATE_STRUCT = struct.Struct("<BBB5xq13d")

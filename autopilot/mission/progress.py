@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from autopilot.guidance.planner import MissionPlan
+from autopilot.mission.plan import MissionPlan
 from autopilot.mission.items import mavlink2
 
 

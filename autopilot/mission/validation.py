@@ -9,108 +9,16 @@ problem (sent as STATUSTEXT). The geometric rules are sufficient conditions for 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
 from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from autopilot.guidance.envelope import Envelope
 from autopilot.mission.items import (GLOBAL_FRAMES, POSITION_FRAMES, SUPPORTED_COMMANDS,
                                      GeodeticOrigin, Mission, MissionItem, command_name, frame_name,
                                      item_position_ned, mavlink2)
 
 R = mavlink2
-END_ACTIONS = ("loiter", "surface", "rtl")
-
-
-@dataclass(frozen=True)
-class Envelope:
-    """What missions and the references built from them must respect (SI; depths positive down).
-
-    max_speed is the largest |v_r| (3-D) the controller accepts: at most
-    `autopilot.control.conditions.max_admissible_speed(params)` (use `limited_by`)."""
-
-    min_depth_m: float = 0.0
-    max_depth_m: float = 50.0
-    max_range_m: float = 1000.0           # horizontal distance from the NED origin
-    min_turn_radius_m: float = 8.0        # m, also the default loiter radius
-    min_speed: float = 0.3                # m/s, c_v: |v_r| never drops below it
-    max_speed: float = 1.0                # m/s, sup |v_r|
-    cruise_speed: float = 0.8             # m/s, horizontal speed until DO_CHANGE_SPEED
-    max_climb_angle_deg: float = 15.0     # path angle of depth changes
-    acceptance_radius_m: float = 3.0      # default for NAV_WAYPOINT param2 = 0
-    transition_length_m: float = 4.0     # m of path over which curvature is blended in/out
-    depth_blend_m: float = 5.0            # m of path over which a depth slope is blended in/out
-    speed_change_accel: float = 0.05      # m/s², mean |u̇| of a speed change
-    end_action: str = "loiter"            # after the last item: loiter | surface | rtl
-    max_items: int = 500
-
-    def __post_init__(self):
-        problems = []
-        if not 0.0 <= self.min_depth_m < self.max_depth_m:
-            problems.append("need 0 <= min_depth_m < max_depth_m")
-        if not self.max_range_m > 0:
-            problems.append("max_range_m must be > 0")
-        if not self.min_turn_radius_m > 0:
-            problems.append("min_turn_radius_m must be > 0")
-        if not 0 < self.min_speed <= self.cruise_speed <= self.max_horizontal_speed + 1e-12:
-            problems.append(f"need 0 < min_speed <= cruise_speed <= max_speed·cos(max_climb_angle) "
-                            f"= {self.max_horizontal_speed:.3f} m/s")
-        if not 0 < self.max_climb_angle_deg < 60:
-            problems.append("max_climb_angle_deg must be in (0, 60)")
-        for name in ("acceptance_radius_m", "transition_length_m", "depth_blend_m", "speed_change_accel"):
-            if not getattr(self, name) > 0:
-                problems.append(f"{name} must be > 0")
-        if self.end_action not in END_ACTIONS:
-            problems.append(f"end_action must be one of {END_ACTIONS}")
-        if problems:
-            raise ValueError("invalid mission envelope: " + "; ".join(problems))
-
-    @property
-    def tan_climb(self) -> float:
-        return math.tan(math.radians(self.max_climb_angle_deg))
-
-    @property
-    def max_horizontal_speed(self) -> float:
-        """Horizontal speed whose 3-D speed stays within max_speed at the steepest climb."""
-        return self.max_speed * math.cos(math.radians(self.max_climb_angle_deg))
-
-    @property
-    def min_leg_m(self) -> float:
-        """Least horizontal distance between consecutive waypoints: outside both turn circles
-        of the first point, the second is reachable whatever the heading at the first."""
-        return 2.0 * self.min_turn_radius_m + self.transition_length_m
-
-    def depth_run(self, dz: float) -> float:
-        """Least horizontal path length over which the planner changes depth by dz."""
-        if abs(dz) < 1e-9:
-            return 0.0
-        run = abs(dz) / self.tan_climb
-        return run + min(run, self.depth_blend_m)   # blended ends: slope = dz / (L − b), b ≤ L/2
-
-    def limited_by(self, max_admissible_speed: float) -> "Envelope":
-        """This envelope with max_speed capped by the gain conditions (38)."""
-        cap = min(self.max_speed, max_admissible_speed)
-        return replace(self, max_speed=cap, cruise_speed=min(self.cruise_speed, cap * math.cos(
-            math.radians(self.max_climb_angle_deg))))
-
-
-def envelope_from_table(t) -> Envelope:
-    """An Envelope from a config Table (e.g. `[mission]` of autopilot.toml); unknown keys fail."""
-    d = Envelope()
-    kw = {}
-    for name in ("min_depth_m", "max_depth_m", "max_range_m", "min_turn_radius_m", "min_speed",
-                 "max_speed", "cruise_speed", "max_climb_angle_deg", "acceptance_radius_m",
-                 "transition_length_m", "depth_blend_m", "speed_change_accel"):
-        kw[name] = t.number(name, getattr(d, name))
-    kw["end_action"] = t.string("end_action", d.end_action, choices=END_ACTIONS)
-    kw["max_items"] = int(t.number("max_items", d.max_items))
-    t.finish()
-    try:
-        return Envelope(**kw)
-    except ValueError as exc:
-        raise t.error("", str(exc)) from None
-
-
 class Ok(NamedTuple):
     mission: Mission
 

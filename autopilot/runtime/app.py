@@ -25,10 +25,11 @@ import numpy as np
 from autopilot.config import AutopilotConfig
 from autopilot.control.conditions import check_gain_conditions
 from autopilot.control.controller import TrackingController
-from autopilot.control.profiles import controller_for
+from autopilot.config.profiles import controller_for
 from autopilot.control.reference import CircleReference
 from autopilot.links.factory import open_transport
-from autopilot.links.vehicle_bus import ActuatorFrame, StateFrame, Transport
+from autopilot.frames import ActuatorFrame, StateFrame
+from autopilot.links.vehicle_bus import Transport
 from autopilot.mission.trajectory_file import TrajectoryMission
 from autopilot.links.gcs.link import GcsLink, Tlog
 from autopilot.links.gcs.params import ParamTable

@@ -19,9 +19,10 @@ import numpy as np
 from autopilot.config import AutopilotConfig
 from autopilot.control.conditions import check_gain_conditions, max_admissible_speed
 from autopilot.control.params import ControllerParams
-from autopilot.control.profiles import controller_for
+from autopilot.config.profiles import controller_for
 from autopilot.geometry import quat_to_euler
-from autopilot.guidance import PlanError, build_mission_plan, guided_to, guided_velocity, loiter_at, surface_from
+from autopilot.guidance import PlanError, guided_to, guided_velocity, loiter_at, surface_from
+from autopilot.mission.plan import build_mission_plan
 from autopilot.links.gcs.service import Outcome
 from autopilot.links.gcs.telemetry import Snapshot
 from autopilot.mission.items import GeodeticOrigin, Mission, mavlink2

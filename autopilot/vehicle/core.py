@@ -22,7 +22,7 @@ from autopilot.control.controller import (ActuatorCommand, Diagnostics, Measurem
 from autopilot.control.params import Limits
 from autopilot.control.reference import Reference, ReferenceSample
 from autopilot.geometry import quat_to_rot
-from autopilot.links.vehicle_bus import ActuatorFrame, StateFrame
+from autopilot.frames import ActuatorFrame, StateFrame
 
 
 class Failsafe(enum.Enum):

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopilot.links.vehicle_bus import StateFrame
+from autopilot.frames import StateFrame
 
 QUAT_TOLERANCE = 1e-3
 

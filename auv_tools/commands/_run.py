@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from autopilot.config import DEFAULT_AUTOPILOT
-from autopilot.control.profiles import PROFILE_DIR
+from autopilot.config.profiles import PROFILE_DIR
 from simulator.scenario import DEFAULT_SCENARIO
 from simulator.vehicle import DEFAULT_VEHICLE
 

@@ -20,7 +20,7 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, 
 from rich.table import Table as RichTable
 
 from autopilot.argtypes import fraction, nonneg_float, positive_float, positive_int
-from autopilot.control.profiles import PROFILE_NAMES
+from autopilot.config.profiles import PROFILE_NAMES
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from auv_tools.commands._run import add_run_files
 
@@ -90,7 +90,7 @@ def summary_table(name: str, s: dict) -> RichTable:
 
 
 def run(args: argparse.Namespace) -> int:
-    from autopilot.control.profiles import load_profile
+    from autopilot.config.profiles import load_profile
     from auv_tools.offline.campaign import CampaignOptions, run_campaign, summarize, tasks, write_csv, write_figures
 
     err = Console(stderr=True)

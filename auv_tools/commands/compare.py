@@ -15,7 +15,7 @@ from pathlib import Path
 
 from rich.console import Console
 
-from autopilot.control.profiles import PROFILE_NAMES
+from autopilot.config.profiles import PROFILE_NAMES
 from autopilot.argtypes import positive_float
 from auv_tools.cli import EXIT_FAILED, EXIT_OK
 from auv_tools.commands._run import add_output_options, add_run_files, run_profiles
@@ -74,7 +74,7 @@ def write_overlay(runs: dict, out: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from autopilot.control.profiles import load_profile
+    from autopilot.config.profiles import load_profile
     from auv_tools.commands.paper import metrics_table
     from auv_tools.offline.metrics import compute_metrics, json_safe
     from simulator.scenario import load_scenario

@@ -1,7 +1,7 @@
 """`auv paper`: Section IV of the paper in one process, figures and a metrics table.
 
 The controller library runs against the simulator's Table I vehicle (no sockets), for any
-controller profile (paper, tuned, simple, baseline; autopilot.control.profiles) or all of
+controller profile (paper, tuned, simple, baseline; autopilot.config.profiles) or all of
 them, so anyone can check the paper's claims (Figs. 2–8) against this implementation in
 seconds. `proposed` (the paper profile) and `both` (paper and simple) are the older names.
 """
@@ -19,7 +19,7 @@ from rich.table import Table as RichTable
 
 from autopilot.argtypes import positive_float
 from autopilot.config import load_autopilot_config
-from autopilot.control.profiles import PROFILE_NAMES
+from autopilot.config.profiles import PROFILE_NAMES
 from auv_tools.cli import EXIT_FAILED, EXIT_OK
 from auv_tools.commands._run import add_output_options, add_run_files, run_profiles
 from simulator.scenario import load_scenario
@@ -121,7 +121,7 @@ def metrics_table(results: dict[str, dict]) -> RichTable:
 def run(args: argparse.Namespace) -> int:
     # The controller, simulator and matplotlib load here, not at import: `auv --help` and the
     # other subcommands stay fast and do not depend on them.
-    from autopilot.control.profiles import load_profile
+    from autopilot.config.profiles import load_profile
     from auv_tools.offline.figures import write_paper_figures
     from auv_tools.offline.metrics import compute_metrics, json_safe
 

@@ -31,7 +31,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from autopilot.config import DEFAULT_AUTOPILOT
-from autopilot.control.profiles import PROFILE_DIR, make_controller
+from autopilot.config.profiles import PROFILE_DIR, make_controller
 from autopilot.geometry import euler_to_quat, quat_to_euler
 from auv_tools.offline.closed_loop import RunRecord, run_closed_loop
 from auv_tools.offline.metrics import compute_metrics

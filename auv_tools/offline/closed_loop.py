@@ -71,7 +71,7 @@ def reference_for(scenario: Scenario) -> Reference:
 
 class Controller(Protocol):
     """What the loop needs of a controller: its initial state and a pure control tick
-    (TrackingController, BaselineController and any profile behind autopilot.control.profiles)."""
+    (TrackingController, BaselineController and any profile behind autopilot.config.profiles)."""
 
     def initial_state(self): ...
 

@@ -15,7 +15,7 @@ from autopilot.config import load_autopilot_config
 from autopilot.config_io import ConfigError
 from autopilot.control.conditions import check_gain_conditions
 from autopilot.control.controller import pack_params
-from autopilot.control.profiles import (PROFILE_NAMES, load_profile, make_controller, profile_index,
+from autopilot.config.profiles import (PROFILE_NAMES, load_profile, make_controller, profile_index,
                                         profile_name)
 from auv_tools.offline.campaign import (CampaignOptions, case_run, make_case, run_campaign, summarize, tasks)
 from auv_tools.offline.closed_loop import run_closed_loop

@@ -36,7 +36,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from autopilot.config import load_autopilot_config  # noqa: E402
-from autopilot.control.profiles import controller_for  # noqa: E402
+from autopilot.config.profiles import controller_for  # noqa: E402
 from autopilot.runtime.tick_log import read_tick_log  # noqa: E402
 from auv_tools.offline.closed_loop import run_closed_loop  # noqa: E402
 from auv_tools.offline.logs import STATE_COLUMNS, read_log_record  # noqa: E402

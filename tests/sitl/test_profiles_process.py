@@ -16,7 +16,7 @@ import numpy as np
 from test_gcs import ROOT, M, Pair  # the same processes and ground station
 
 from autopilot.config import load_autopilot_config
-from autopilot.control.profiles import PROFILE_NAMES, controller_for
+from autopilot.config.profiles import PROFILE_NAMES, controller_for
 from auv_tools.offline.closed_loop import run_closed_loop
 from auv_tools.offline.logs import read_log_record, read_tick_log
 from simulator.model import DEFAULT_PHYSICS_HZ

@@ -27,7 +27,7 @@ from scipy.optimize import brentq  # noqa: E402
 from auv_tools.sitl_pair import free_port
 from autopilot.geometry import quat_to_euler  # noqa: E402
 from autopilot.links.mavlink import ESTIMATOR_TYPE_SIM_LOCKSTEP, MavlinkTransport  # noqa: E402
-from autopilot.links.vehicle_bus import ActuatorFrame, StateFrame  # noqa: E402
+from autopilot.frames import ActuatorFrame, StateFrame  # noqa: E402
 from simulator.model import VehicleModel  # noqa: E402
 from simulator.replay import replay  # noqa: E402
 from simulator.scenario import SCENARIO_DIR, load_scenario  # noqa: E402

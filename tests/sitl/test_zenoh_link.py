@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from autopilot.links.vehicle_bus import ActuatorFrame, StateFrame
+from autopilot.frames import ActuatorFrame, StateFrame
 from autopilot.links.zenoh_link import (ACTUATOR_STRUCT, STATE_STRUCT, ZenohTransport, encode_actuators,
                                         encode_state, session_config)
 

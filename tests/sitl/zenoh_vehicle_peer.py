@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from autopilot.links.vehicle_bus import ActuatorFrame, StateFrame
+from autopilot.frames import ActuatorFrame, StateFrame
 from autopilot.links.zenoh_link import ZenohTransport
 
 EDGE_VALUES = [0.0, -0.0, 5e-324, -1.7976931348623157e308, 0.1, 1 / 3, 2.0 ** -1074 * 3, 123456.789]

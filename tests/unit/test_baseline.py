@@ -10,7 +10,7 @@ import pytest
 
 from autopilot.control.baseline import BaselineController, _integrate_protected
 from autopilot.control.controller import Measurement
-from autopilot.control.profiles import load_profile
+from autopilot.config.profiles import load_profile
 from autopilot.control.reference import ReferenceSample
 from autopilot.geometry import euler_to_rot
 

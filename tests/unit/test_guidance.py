@@ -10,11 +10,11 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
-from autopilot.guidance import (PlanError, build_mission_plan, guided_to, guided_velocity, loiter_at,  # noqa: E402
-                                surface_from)
+from autopilot.guidance import Envelope, PlanError, guided_to, guided_velocity, loiter_at, surface_from  # noqa: E402
 from autopilot.mission.items import Mission, MissionItem, waypoint_item  # noqa: E402
+from autopilot.mission.plan import build_mission_plan  # noqa: E402
 from autopilot.mission.progress import MissionProgress, ProgressKind  # noqa: E402
-from autopilot.mission.validation import Envelope, Ok, validate  # noqa: E402
+from autopilot.mission.validation import Ok, validate  # noqa: E402
 
 ENV = Envelope(min_turn_radius_m=8.0, cruise_speed=0.8)
 

@@ -9,7 +9,8 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 from autopilot.mission.items import GeodeticOrigin, Mission, MissionItem, waypoint_item  # noqa: E402
 from autopilot.mission.protocol import MissionProtocol, ProtocolSettings, TransferState  # noqa: E402
 from autopilot.mission.store import MissionStore  # noqa: E402
-from autopilot.mission.validation import Envelope, validate  # noqa: E402
+from autopilot.guidance.envelope import Envelope  # noqa: E402
+from autopilot.mission.validation import validate  # noqa: E402
 
 ORIGIN = GeodeticOrigin(43.1, 5.9, 0.0)
 ENV = Envelope()

@@ -9,7 +9,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from autopilot.mission.items import GeodeticOrigin, MissionItem, item_position_ned, waypoint_item  # noqa: E402
-from autopilot.mission.validation import Envelope, Ok, Rejection, validate  # noqa: E402
+from autopilot.guidance.envelope import Envelope  # noqa: E402
+from autopilot.mission.validation import Ok, Rejection, validate  # noqa: E402
 
 ORIGIN = GeodeticOrigin(43.1, 5.9, 0.0)
 ENV = Envelope()

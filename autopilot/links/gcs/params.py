@@ -26,7 +26,7 @@ import numpy as np
 from autopilot.config import GCS_LOSS_ACTIONS, PROFILES, AutopilotConfig
 from autopilot.config_io import ConfigError
 from autopilot.control.conditions import check_gain_conditions
-from autopilot.mission.validation import END_ACTIONS
+from autopilot.guidance.envelope import END_ACTIONS
 
 CONTROLLER_SECTIONS = ("gains", "integrator", "inner", "limits", "derivatives")
 

@@ -9,12 +9,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from autopilot.config_io import ConfigError, Table
-from autopilot.mission.validation import Envelope, envelope_from_table
+from autopilot.guidance.envelope import END_ACTIONS, Envelope
 from autopilot.control.join import JoinParams
 from autopilot.control.params import (DERIVATIVE_MODES, ControlModel, ControllerParams, DerivativeOptions,
                                       InnerGains, IntegratorParams, Limits, OuterGains)
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 DEFAULT_AUTOPILOT = CONFIG_DIR / "autopilot.toml"
 
 
@@ -70,7 +70,7 @@ class AutopilotConfig:
     geodetic: Geodetic = DEFAULT_GEODETIC
     gcs: GcsConfig = DEFAULT_GCS
     mission: Envelope = Envelope()    # [mission]: depth/speed/turn envelope, end action (autopilot.mission)
-    profile: str = "paper"            # [controller] profile: the controller flown (autopilot.control.profiles)
+    profile: str = "paper"            # [controller] profile: the controller flown (autopilot.config.profiles)
 
 
 def _geodetic(t: Table) -> Geodetic:
@@ -91,6 +91,23 @@ def _gcs(t: Table) -> GcsConfig:
     t.finish()
     return g
 # -- end ground segment -------------------------------------------------------------------
+
+
+def envelope_from_table(t) -> Envelope:
+    """An Envelope from a config Table (e.g. `[mission]` of autopilot.toml); unknown keys fail."""
+    d = Envelope()
+    kw = {}
+    for name in ("min_depth_m", "max_depth_m", "max_range_m", "min_turn_radius_m", "min_speed",
+                 "max_speed", "cruise_speed", "max_climb_angle_deg", "acceptance_radius_m",
+                 "transition_length_m", "depth_blend_m", "speed_change_accel"):
+        kw[name] = t.number(name, getattr(d, name))
+    kw["end_action"] = t.string("end_action", d.end_action, choices=END_ACTIONS)
+    kw["max_items"] = int(t.number("max_items", d.max_items))
+    t.finish()
+    try:
+        return Envelope(**kw)
+    except ValueError as exc:
+        raise t.error("", str(exc)) from None
 
 
 def _model(t: Table) -> ControlModel:
@@ -148,7 +165,7 @@ def _derivatives(t: Table) -> DerivativeOptions:
 
 
 PROFILES = ("paper", "tuned", "simple", "baseline")
-"""Controller profiles ([controller] profile; autopilot.control.profiles.PROFILE_NAMES)."""
+"""Controller profiles ([controller] profile; autopilot.config.profiles.PROFILE_NAMES)."""
 CONFIG_PROFILE_DEFAULT = "tuned"
 """[controller] profile when the key is absent: the most accurate profile, proven robust
 (docs/controller.md, "Comparison of profiles")."""
