@@ -11,6 +11,7 @@ from pathlib import Path
 
 from autopilot.config import DEFAULT_AUTOPILOT, PROFILES, ConfigError, load_autopilot_config
 from autopilot.links.factory import KINDS
+from autopilot.links.gcs.link import DEFAULT_GCS_URL
 from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, default_params_path, load_overrides
 from autopilot.mission.trajectory_file import load_trajectory_mission
 from autopilot.runtime.app import AppOptions, AutopilotApp
@@ -84,9 +85,7 @@ def main(argv=None) -> int:
     options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, lockstep=args.lockstep,
                          vehicle_id=args.vehicle_id, arm=args.arm, log_path=args.log,
                          status_interval=args.status_interval, duration=args.duration,
-                         stale_timeout=config.failsafes.stale_state_timeout,
-                         link_timeout=config.failsafes.link_timeout,
-                         gcs_urls=args.gcs or ["udpout:127.0.0.1:14550"], sysid=args.sysid, compid=args.compid,
+                         gcs_urls=args.gcs or [DEFAULT_GCS_URL], sysid=args.sysid, compid=args.compid,
                          tlog_path=args.tlog, params_path=params_path,
                          mission_store=args.mission_store or args.config.with_name(args.config.stem + ".mission.json"))
     app = AutopilotApp(config, mission, options, params)

@@ -87,6 +87,11 @@ class ControlCore:
         if self.failsafe is not Failsafe.CONTROLLER:   # a controller fault stays until reset
             self.failsafe = reason
 
+    def clear_failsafe(self) -> None:
+        """Fresh state again after a stale state or a lost link (a controller fault needs a reset)."""
+        if self.failsafe in (Failsafe.STALE_STATE, Failsafe.LINK_LOST):
+            self.failsafe = Failsafe.NONE
+
     # -- ground segment: mode changes and parameter updates (docs/gcs.md) ------------------
     def retarget(self, reference: Reference | None, time_origin: float | None) -> None:
         """Fly `reference` from vehicle time `time_origin` on (None: no reference, zero output).

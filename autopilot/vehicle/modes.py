@@ -101,8 +101,9 @@ class ModeMachine:
         return Decision(True, self.mode)
 
     # -- operator requests ------------------------------------------------------------------
-    def request(self, target: Mode, mission_valid: bool) -> Decision:
-        """An operator's mode change (DO_SET_MODE, MISSION_START, RTL): checked, then applied."""
+    def check(self, target: Mode, mission_valid: bool) -> Decision:
+        """Whether an operator's mode change (DO_SET_MODE, MISSION_START, RTL) is allowed now;
+        nothing changes until `enter` (the caller first builds the mode's reference)."""
         if target is self.mode:
             return Decision(True, self.mode, "already in " + target.name)
         if not self.armed and target.flying:
@@ -114,8 +115,20 @@ class ModeMachine:
                                               f"only {', '.join(m.name for m in sorted(FAILSAFE_EXITS))}")
         if target is Mode.AUTO and not mission_valid:
             return Decision(False, self.mode, "AUTO needs a valid mission (upload one first)")
-        self.mode = target
-        return Decision(True, self.mode)
+        return Decision(True, target)
+
+    def enter(self, decision: Decision) -> None:
+        """Apply an accepted `check`."""
+        if not decision.accepted:
+            raise ValueError(f"cannot enter a refused mode change: {decision.reason}")
+        self.mode = decision.mode
+
+    def request(self, target: Mode, mission_valid: bool) -> Decision:
+        """`check`, then `enter` when accepted."""
+        decision = self.check(target, mission_valid)
+        if decision.accepted:
+            self.enter(decision)
+        return decision
 
     # -- automatic transitions ---------------------------------------------------------------
     def mission_finished(self, action: EndAction) -> Decision:
@@ -124,6 +137,13 @@ class ModeMachine:
             return Decision(False, self.mode, "not in AUTO")
         self.mode = Mode.SURFACE if action is EndAction.SURFACE else Mode.LOITER
         return Decision(True, self.mode, f"mission complete: {action.value}")
+
+    def mission_unflyable(self) -> Decision:
+        """AUTO cannot fly the mission in force (a new one that cannot be planned from here): LOITER."""
+        if self.mode is not Mode.AUTO:
+            return Decision(False, self.mode, "not in AUTO")
+        self.mode = Mode.LOITER
+        return Decision(True, self.mode, "mission cannot be flown from here")
 
     def failsafe(self, why: str, action: FailsafeAction) -> Decision:
         """A failsafe fires: CONTINUE changes nothing; LOITER/SURFACE take over a flying mode and

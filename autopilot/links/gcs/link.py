@@ -24,6 +24,8 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 _TLOG_STAMP = struct.Struct(">Q")
+DEFAULT_GCS_URL = "udpout:127.0.0.1:14550"
+"""Where QGroundControl and MAVProxy listen by default."""
 
 
 class Tlog:

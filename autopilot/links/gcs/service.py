@@ -3,9 +3,10 @@
 It owns the GCS links' protocol work — heartbeat, telemetry streams and their intervals,
 commands with COMMAND_ACK, the parameter protocol, PING, the MAVLink FTP NAK, STATUSTEXT,
 GCS heartbeat-loss detection and the mission protocol's routing — and nothing about flying:
-every action on the vehicle goes through the `VehicleControl` interface that the autopilot
-process implements, and every reading through the `Snapshot` it returns. All times here are
-wall-clock seconds (time.monotonic), whatever clock the control loops run on.
+it decodes what a ground station asks into the typed requests of autopilot.requests and hands
+them to a `VehicleControl` (the supervisor), whose `Outcome` it turns into COMMAND_ACK and
+STATUSTEXT; it knows no modes. Every reading comes through the `Snapshot` the process builds.
+All times here are wall-clock seconds (time.monotonic), whatever clock the control loops run on.
 
 A reply goes back on the link its request came on; PARAM_VALUE after a PARAM_SET and
 STATUSTEXT go to every link (MAVLink parameter protocol: "broadcast" so every GCS stays in step).
@@ -17,9 +18,10 @@ import logging
 import math
 import os
 import struct
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Callable, Protocol
+
+import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
@@ -29,7 +31,9 @@ from autopilot.links.gcs import telemetry  # noqa: E402
 from autopilot.links.gcs.link import GcsLink  # noqa: E402
 from autopilot.links.gcs.params import BY_NAME, PARAMS, ParamTable, save_overrides  # noqa: E402
 from autopilot.links.gcs.telemetry import STREAM_BY_ID, STREAM_IDS, Snapshot  # noqa: E402
-from autopilot.vehicle.modes import Mode  # noqa: E402
+from autopilot.mission.progress import ProgressEvent, ProgressKind  # noqa: E402
+from autopilot.requests import (Arm, ChangeSpeed, Disarm, Event, GuidedPosition, GuidedVelocity, Outcome,  # noqa: E402
+                                Request, ReturnToLaunch, SetMode, Severity, StartMission)
 
 M = mavlink2
 log = logging.getLogger("auv.gcs")
@@ -40,31 +44,17 @@ FTP_OPEN_OPCODES = {M.MAV_FTP_OPCODE_OPENFILERO, M.MAV_FTP_OPCODE_OPENFILEWO, M.
 HEARTBEAT_PERIOD = 1.0     # s wall
 
 
-@dataclass(frozen=True)
-class Outcome:
-    """The vehicle's answer to a command: a MAV_RESULT and, when refused, why (→ STATUSTEXT)."""
-
-    result: int
-    reason: str = ""
-
-    @classmethod
-    def of(cls, accepted: bool, reason: str = "") -> "Outcome":
-        return cls(M.MAV_RESULT_ACCEPTED if accepted else M.MAV_RESULT_DENIED, reason)
+_POS_IGNORE = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE | M.POSITION_TARGET_TYPEMASK_Z_IGNORE
+_VEL_IGNORE = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE
 
 
 class VehicleControl(Protocol):
-    """What the service may ask of the autopilot process (docs/gcs.md, "Commands")."""
+    """What the service may ask of the vehicle (docs/gcs.md, "Commands"): the supervisor."""
 
-    def snapshot(self) -> Snapshot: ...
-    def arm(self) -> Outcome: ...
-    def disarm(self) -> Outcome: ...
-    def set_mode(self, mode: Mode) -> Outcome: ...
-    def mission_start(self, first: int) -> Outcome: ...
-    def change_speed(self, speed: float) -> Outcome: ...
-    def return_to_launch(self) -> Outcome: ...
-    def guided_target(self, msg) -> Outcome: ...
+    @property
+    def armed(self) -> bool: ...
+    def handle(self, request: Request) -> Outcome: ...
     def max_ref_speed(self) -> float | None: ...
-    def apply_config(self, config: AutopilotConfig) -> None: ...
     def gcs_lost(self, why: str) -> None: ...
     def gcs_regained(self) -> None: ...
 
@@ -91,22 +81,20 @@ def statustext_messages(severity: int, text: str) -> list:
             for k, i in enumerate(range(0, len(data), STATUSTEXT_LEN))]
 
 
-def severity_of(text: str) -> int:
-    if text.startswith("FAILSAFE"):
-        return M.MAV_SEVERITY_CRITICAL
-    if text.startswith(("WARNING", "Arm refused", "Mode refused")) or " refused" in text:
-        return M.MAV_SEVERITY_WARNING
-    return M.MAV_SEVERITY_INFO
-
-
 class GcsService:
+    """`snapshot()` reads the vehicle for telemetry; `on_params(config)` applies an accepted
+    PARAM_SET (after this service has made its decision and before PARAM_VALUE goes out)."""
+
     def __init__(self, links: list[GcsLink], config: AutopilotConfig, params: ParamTable,
-                 control: VehicleControl, *, sysid: int, compid: int, params_path: Path | None,
-                 mission: MissionPort | None = None):
+                 control: VehicleControl, snapshot: Callable[[], Snapshot],
+                 on_params: Callable[[AutopilotConfig], None], *, sysid: int, compid: int,
+                 params_path: Path | None, mission: MissionPort | None = None):
         self.links = links
         self.config = config
         self.params = params
         self.control = control
+        self.snapshot = snapshot
+        self.on_params = on_params
         self.sysid, self.compid = sysid, compid
         self.params_path = params_path
         self.mission = mission
@@ -122,8 +110,19 @@ class GcsService:
             for m in msgs:
                 link.send(m)
 
-    def statustext(self, text: str, severity: int | None = None) -> None:
-        self.broadcast(statustext_messages(severity_of(text) if severity is None else severity, text))
+    def statustext(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> None:
+        self.broadcast(statustext_messages(int(severity), text))
+
+    def event(self, event: Event) -> None:
+        """An operator-visible event from the vehicle → STATUSTEXT on every link."""
+        self.statustext(event.text, event.severity)
+
+    def mission_event(self, event: ProgressEvent) -> None:
+        """Mission progress → MISSION_ITEM_REACHED, or MISSION_CURRENT when the current item changed."""
+        if event.kind is ProgressKind.REACHED:
+            self.broadcast([M.MAVLink_mission_item_reached_message(event.seq)])
+        elif event.kind in (ProgressKind.CURRENT, ProgressKind.COMPLETE):
+            self.broadcast([telemetry.mission_current(self.snapshot())])
 
     # -- incoming -----------------------------------------------------------------------------
     def _for_us(self, msg) -> bool:
@@ -163,9 +162,10 @@ class GcsService:
         elif kind == "FILE_TRANSFER_PROTOCOL":
             link.send(self._ftp_nak(msg))
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            outcome = self.control.guided_target(msg)
+            request = self._guided_request(msg)
+            outcome = self.control.handle(request) if not isinstance(request, str) else Outcome.refused(request)
             if outcome.reason:
-                self.statustext(outcome.reason)
+                self.statustext(outcome.reason, Severity.WARNING)
 
     @staticmethod
     def _send_all(link: GcsLink, msgs) -> None:
@@ -194,8 +194,8 @@ class GcsService:
         snap: Snapshot | None = None
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + HEARTBEAT_PERIOD
-            snap = self.control.snapshot()
-            self.broadcast([telemetry.heartbeat(snap.mode, snap.armed, snap.critical)])
+            snap = self.snapshot()
+            self.broadcast([telemetry.heartbeat(snap)])
         for link in self.links:
             for stream in STREAM_IDS:
                 interval = self._interval(link, stream)
@@ -208,7 +208,7 @@ class GcsService:
                 if now < due:
                     continue
                 link.next_due[stream] = max(due + interval, now)   # no burst after a stall
-                snap = snap or self.control.snapshot()
+                snap = snap or self.snapshot()
                 self._send_all(link, telemetry.build(stream, snap, self.config.geodetic))
         if self.mission is not None:
             out = self.mission.poll(now)
@@ -241,57 +241,63 @@ class GcsService:
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         cmd = msg.command
         follow_up: list = []
-        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            outcome = self.control.arm() if p[0] >= 0.5 else self.control.disarm()
-        elif cmd == M.MAV_CMD_DO_SET_MODE:
-            outcome = self._set_mode(int(p[0]), p[1])
-        elif cmd == M.MAV_CMD_MISSION_START:
-            outcome = self.control.mission_start(int(p[0]) if math.isfinite(p[0]) else 0)
-        elif cmd == M.MAV_CMD_DO_CHANGE_SPEED:
-            outcome = self.control.change_speed(p[1])
-        elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            outcome = self.control.return_to_launch()
+        reason = ""
+        request = _vehicle_request(cmd, p)
+        if request is not None:
+            if isinstance(request, str):
+                result, reason = M.MAV_RESULT_DENIED, request
+            else:
+                result, reason = _mav_result(self.control.handle(request))
         elif cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_GET_HOME_POSITION):
             wanted = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                       M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}.get(cmd)
             msg_id = wanted if wanted is not None else int(p[0]) if math.isfinite(p[0]) else -1
             follow_up = self._requested(link, msg_id, p[1])
-            outcome = Outcome(M.MAV_RESULT_ACCEPTED if follow_up else M.MAV_RESULT_DENIED)
+            result = M.MAV_RESULT_ACCEPTED if follow_up else M.MAV_RESULT_DENIED
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            outcome = self._set_interval(link, int(p[0]) if math.isfinite(p[0]) else -1, p[1])
+            result = self._set_interval(link, int(p[0]) if math.isfinite(p[0]) else -1, p[1])
         elif cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
             follow_up = self._requested(link, M.MAVLINK_MSG_ID_MESSAGE_INTERVAL, p[0])
-            outcome = Outcome(M.MAV_RESULT_ACCEPTED)
+            result = M.MAV_RESULT_ACCEPTED
         else:
-            outcome = Outcome(M.MAV_RESULT_UNSUPPORTED)
-        self._ack(link, msg, outcome.result)
+            result = M.MAV_RESULT_UNSUPPORTED
+        self._ack(link, msg, result)
         self._send_all(link, follow_up)
-        if outcome.reason and outcome.result != M.MAV_RESULT_ACCEPTED:
-            self.statustext(outcome.reason)
-
-    def _set_mode(self, base_mode: int, custom: float) -> Outcome:
-        if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return Outcome(M.MAV_RESULT_DENIED, "Mode refused: set MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and a custom mode")
-        if not math.isfinite(custom) or custom != int(custom) or int(custom) not in Mode._value2member_map_:
-            return Outcome(M.MAV_RESULT_DENIED, f"Mode refused: unknown custom mode {custom:g} "
-                                                f"({', '.join(f'{m.value} {m.name}' for m in Mode)})")
-        return self.control.set_mode(Mode(int(custom)))
+        if reason and result != M.MAV_RESULT_ACCEPTED:
+            self.statustext(reason, Severity.WARNING)
 
     def _on_set_mode_message(self, link: GcsLink, msg) -> None:
         """The deprecated SET_MODE message, answered as ArduPilot does (COMMAND_ACK for id 11)."""
-        outcome = self._set_mode(msg.base_mode, float(msg.custom_mode))
-        link.send(M.MAVLink_command_ack_message(M.MAVLINK_MSG_ID_SET_MODE, outcome.result, 0, 0,
+        request = _set_mode_request(msg.base_mode, float(msg.custom_mode))
+        if isinstance(request, str):
+            result, reason = M.MAV_RESULT_DENIED, request
+        else:
+            result, reason = _mav_result(self.control.handle(request))
+        link.send(M.MAVLink_command_ack_message(M.MAVLINK_MSG_ID_SET_MODE, result, 0, 0,
                                                 msg.get_srcSystem(), msg.get_srcComponent()))
-        if outcome.reason and outcome.result != M.MAV_RESULT_ACCEPTED:
-            self.statustext(outcome.reason)
+        if reason and result != M.MAV_RESULT_ACCEPTED:
+            self.statustext(reason, Severity.WARNING)
+
+    @staticmethod
+    def _guided_request(msg) -> GuidedPosition | GuidedVelocity | str:
+        """SET_POSITION_TARGET_LOCAL_NED as a request: a position (LOCAL_NED, or LOCAL_OFFSET_NED
+        from the vehicle) or else a velocity; the acceleration fields are not used. A sentence
+        when it is neither."""
+        if msg.coordinate_frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED):
+            return f"GUIDED target ignored: frame {msg.coordinate_frame} (use LOCAL_NED)"
+        if not msg.type_mask & _POS_IGNORE:
+            return GuidedPosition(np.array([msg.x, msg.y, msg.z], dtype=float),
+                                  relative=msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED)
+        if not msg.type_mask & _VEL_IGNORE:
+            return GuidedVelocity(np.array([msg.vx, msg.vy, msg.vz], dtype=float))
+        return "GUIDED target ignored: neither position nor velocity given"
 
     def _requested(self, link: GcsLink, msg_id: int, param2: float) -> list:
         """The message(s) a REQUEST_MESSAGE asks for; [] when we cannot produce it."""
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return [telemetry.autopilot_version(self.sysid)]
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            s = self.control.snapshot()
-            return [telemetry.heartbeat(s.mode, s.armed, s.critical)]
+            return [telemetry.heartbeat(self.snapshot())]
         if msg_id == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
             asked = int(param2) if math.isfinite(param2) else -1
             if asked == M.MAVLINK_MSG_ID_HEARTBEAT:
@@ -304,13 +310,12 @@ class GcsService:
         stream = STREAM_BY_ID.get(msg_id)
         if stream is None:
             return []
-        msgs = telemetry.build(stream, self.control.snapshot(), self.config.geodetic)
-        return msgs
+        return telemetry.build(stream, self.snapshot(), self.config.geodetic)
 
-    def _set_interval(self, link: GcsLink, msg_id: int, interval_us: float) -> Outcome:
+    def _set_interval(self, link: GcsLink, msg_id: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL on this link: −1 off, 0 the configured rate, > 0 µs."""
         if msg_id not in STREAM_BY_ID or not math.isfinite(interval_us) or interval_us < -1:
-            return Outcome(M.MAV_RESULT_DENIED)      # not a stream of ours, or a nonsense interval
+            return M.MAV_RESULT_DENIED      # not a stream of ours, or a nonsense interval
         if interval_us == 0:
             link.intervals.pop(msg_id, None)
         elif interval_us < 0:
@@ -318,7 +323,7 @@ class GcsService:
         else:
             link.intervals[msg_id] = max(interval_us * 1e-6, 0.02)    # at most 50 Hz toward a GCS
         link.next_due.pop(STREAM_BY_ID[msg_id], None)
-        return Outcome(M.MAV_RESULT_ACCEPTED)
+        return M.MAV_RESULT_ACCEPTED
 
     # -- parameters -------------------------------------------------------------------------------
     def _param_value(self, index: int):
@@ -341,7 +346,7 @@ class GcsService:
         """PARAM_SET → PARAM_VALUE to every link (the new value, or the old one when rejected),
         then a STATUSTEXT saying why a value was rejected or what an accepted one implies."""
         name = _param_id(msg.param_id)
-        result = self.params.propose(name, float(msg.param_value), armed=self.control.snapshot().armed,
+        result = self.params.propose(name, float(msg.param_value), armed=self.control.armed,
                                      max_ref_speed=self.control.max_ref_speed())
         if not result.accepted:
             self.counters["params_rejected"] += 1
@@ -351,15 +356,16 @@ class GcsService:
             return
         self.counters["params_set"] += 1
         self.config = result.config
-        self.control.apply_config(result.config)
+        self.on_params(result.config)
         self.broadcast([self._param_value(self.params.index(name))])
         if self.params_path is not None:
             try:
                 save_overrides(self.params_path, self.params.overrides())
             except OSError as exc:
-                self.statustext(f"WARNING parameters not saved to {self.params_path}: {exc.strerror}")
+                self.statustext(f"WARNING parameters not saved to {self.params_path}: {exc.strerror}",
+                                Severity.WARNING)
         if result.reason:
-            self.statustext(f"WARNING {result.reason}")
+            self.statustext(f"WARNING {result.reason}", Severity.WARNING)
 
     # -- FTP ---------------------------------------------------------------------------------------
     def _ftp_nak(self, msg):
@@ -378,3 +384,31 @@ def _param_id(raw) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
     return raw.split("\x00", 1)[0].strip()
+
+
+def _mav_result(outcome: Outcome) -> tuple[int, str]:
+    return (M.MAV_RESULT_ACCEPTED if outcome.accepted else M.MAV_RESULT_DENIED), outcome.reason
+
+
+def _set_mode_request(base_mode: int, custom: float) -> SetMode | str:
+    if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return "Mode refused: set MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and a custom mode"
+    if not math.isfinite(custom) or custom != int(custom):
+        return f"Mode refused: custom mode {custom:g} is not a whole number"
+    return SetMode(int(custom))
+
+
+def _vehicle_request(cmd: int, p: tuple) -> Request | str | None:
+    """The operator request a COMMAND_LONG/COMMAND_INT carries (a sentence when it cannot be
+    one; None when the command is not about flying)."""
+    if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+        return Arm() if p[0] >= 0.5 else Disarm()
+    if cmd == M.MAV_CMD_DO_SET_MODE:
+        return _set_mode_request(int(p[0]) if math.isfinite(p[0]) else 0, p[1])
+    if cmd == M.MAV_CMD_MISSION_START:
+        return StartMission(int(p[0]) if math.isfinite(p[0]) else 0)
+    if cmd == M.MAV_CMD_DO_CHANGE_SPEED:
+        return ChangeSpeed(float(p[1]))
+    if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        return ReturnToLaunch()
+    return None

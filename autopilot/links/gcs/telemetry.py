@@ -21,7 +21,6 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from autopilot.config import Geodetic  # noqa: E402
 from autopilot.geometry import quat_to_euler, quat_to_rot  # noqa: E402
-from autopilot.vehicle.modes import Mode  # noqa: E402
 
 M = mavlink2
 
@@ -53,9 +52,12 @@ class Snapshot:
     """What telemetry reports, read from the autopilot when a stream is due."""
 
     time_boot_ms: int
-    mode: Mode
+    custom_mode: int                     # HEARTBEAT.custom_mode (the vehicle's mode number)
     armed: bool
     critical: bool                       # a failsafe is active
+    flying: bool = False                 # a mode with a reference (not STANDBY)
+    auto: bool = False                   # MAV_MODE_FLAG_AUTO_ENABLED: flying a mission
+    guided: bool = False                 # MAV_MODE_FLAG_GUIDED_ENABLED: following setpoints
     xi: np.ndarray | None = None         # m, NED (None before the first state)
     q: np.ndarray | None = None          # body→NED, scalar first
     V: np.ndarray | None = None          # m/s, body
@@ -75,16 +77,16 @@ class Snapshot:
     load: float = 0.0                    # fraction of the control period used
 
 
-def heartbeat(mode: Mode, armed: bool, critical: bool) -> M.MAVLink_heartbeat_message:
+def heartbeat(s: Snapshot) -> M.MAVLink_heartbeat_message:
     base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-    if armed:
+    if s.armed:
         base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-    if mode is Mode.AUTO:
+    if s.auto:
         base |= M.MAV_MODE_FLAG_AUTO_ENABLED
-    elif mode is Mode.GUIDED:
+    elif s.guided:
         base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
-    status = M.MAV_STATE_CRITICAL if critical else M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
-    return M.MAVLink_heartbeat_message(M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_GENERIC, base, int(mode), status, 3)
+    status = M.MAV_STATE_CRITICAL if s.critical else M.MAV_STATE_ACTIVE if s.armed else M.MAV_STATE_STANDBY
+    return M.MAVLink_heartbeat_message(M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_GENERIC, base, s.custom_mode, status, 3)
 
 
 def capabilities() -> int:
@@ -131,7 +133,7 @@ def build(stream: str, s: Snapshot, g: Geodetic) -> list:
     t = s.time_boot_ms
     if stream == "sys_status":
         health = 0 if s.critical else _CONTROL_SENSORS
-        enabled = _CONTROL_SENSORS if s.armed and s.mode.flying else 0
+        enabled = _CONTROL_SENSORS if s.armed and s.flying else 0
         return [M.MAVLink_sys_status_message(_CONTROL_SENSORS, enabled, health, int(min(1000, s.load * 1000)),
                                              65535, -1, -1, int(min(10000, s.drop_rate * 10000)),
                                              min(65535, s.errors_comm), 0, 0, 0, 0, 0, 0, 0)]
@@ -143,7 +145,7 @@ def build(stream: str, s: Snapshot, g: Geodetic) -> list:
     if stream == "mission_current":
         return [mission_current(s)]
     if stream == "extended_sys_state":
-        landed = M.MAV_LANDED_STATE_IN_AIR if s.armed and s.mode.flying else M.MAV_LANDED_STATE_ON_GROUND
+        landed = M.MAV_LANDED_STATE_IN_AIR if s.armed and s.flying else M.MAV_LANDED_STATE_ON_GROUND
         return [M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)]
     if stream == "named_value_float":
         return [M.MAVLink_named_value_float_message(t, name.encode()[:10], float(v)) for name, v in s.named.items()

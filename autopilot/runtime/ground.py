@@ -1,0 +1,124 @@
+"""The ground segment inside the process: GCS links on the wall clock (docs/gcs.md).
+
+It opens the GCS links (and the shared .tlog), reads each link when its descriptor is
+readable, polls the service at 100 Hz for heartbeats, telemetry, GCS-loss detection and the
+mission protocol's re-requests, and builds the telemetry `Snapshot` from the supervisor, the
+control core, the vehicle link and the loops' statistics. Events (text and mission progress)
+reach the ground stations through `publish`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.config import AutopilotConfig
+from autopilot.links.gcs.link import GcsLink, Tlog
+from autopilot.links.gcs.params import ParamTable
+from autopilot.links.gcs.service import GcsService
+from autopilot.links.gcs.telemetry import Snapshot
+from autopilot.mission.progress import ProgressEvent
+from autopilot.requests import Event
+from autopilot.runtime.vehicle_link import VehicleLink
+from autopilot.vehicle.modes import Mode
+from autopilot.vehicle.supervisor import Supervisor
+
+POLL_PERIOD = 0.01      # s wall between service polls
+
+
+class GroundSegment:
+    def __init__(self, urls: list[str], config: AutopilotConfig, params: ParamTable, supervisor: Supervisor,
+                 link: VehicleLink, scheduler, on_params, *, sysid: int, compid: int,
+                 params_path: Path | None, tlog_path: Path | None):
+        self.supervisor, self.link, self.scheduler = supervisor, link, scheduler
+        self._boot = time.monotonic()
+        self._tlog = Tlog(tlog_path) if tlog_path is not None else None
+        self.links = [GcsLink(url, sysid, compid, self._tlog) for url in urls]
+        self.service = GcsService(self.links, config, params, supervisor, self.snapshot, on_params,
+                                  sysid=sysid, compid=compid, params_path=params_path,
+                                  mission=supervisor.runner.protocol)
+        self._fds: dict[int, GcsLink] = {}
+
+    # -- events out -------------------------------------------------------------------------------
+    def publish(self, event: Event | ProgressEvent) -> None:
+        if isinstance(event, Event):
+            self.service.event(event)
+        else:
+            self.service.mission_event(event)
+
+    # -- telemetry ----------------------------------------------------------------------------------
+    def snapshot(self) -> Snapshot:
+        sup, link = self.supervisor, self.link
+        core = sup.core
+        f = link.frame
+        r = core.last_result
+        mode = sup.mode
+        s = Snapshot(time_boot_ms=int((time.monotonic() - self._boot) * 1e3) & 0xFFFFFFFF,
+                     custom_mode=int(mode), armed=core.armed, critical=sup.critical, flying=mode.flying,
+                     auto=mode is Mode.AUTO, guided=mode is Mode.GUIDED, home_ned=sup.home_ned)
+        s.mission_seq, s.mission_total, s.mission_state = sup.mission_state()
+        if f is not None:
+            s.xi, s.q, s.V, s.Omega, s.time_usec = f.xi, f.q, f.V, f.Omega, f.time_usec
+        if r is not None:
+            lim = core.limits
+            s.actuators = np.concatenate([[r.command.thrust / lim.thrust_max],
+                                          np.asarray(r.command.torque) / np.asarray(lim.torque_max)])
+            flags = np.asarray(r.command.flags)
+            s.named["sat"] = float(sum(1 << i for i in range(len(flags)) if flags[i] != 0))
+            if r.reference is not None:
+                s.ref_xi, s.ref_v, s.ref_a = r.reference.xi, r.reference.v, r.reference.a
+                if f is not None:
+                    s.named["xi_err"] = float(np.linalg.norm(np.asarray(f.xi) - r.reference.xi))
+            if r.diag is not None:
+                s.named["alpha_r"] = r.diag["alpha_r"]
+        stats = self.scheduler.stats()
+        s.named["late_p99"] = float(max(st.lateness_p99 for st in stats) * 1e6)
+        s.named["overruns"] = float(sum(st.overruns for st in stats))
+        c = link.state_input.counters
+        s.drop_rate = c.lost / max(1, c.lost + c.accepted)
+        s.errors_comm = c.invalid + int(link.stats.get("malformed", 0))
+        return s
+
+    # -- links in -----------------------------------------------------------------------------------
+    def watch(self) -> None:
+        for gcs_link in self.links:
+            self._watch(gcs_link)
+
+    def _watch(self, gcs_link: GcsLink) -> None:
+        loop = asyncio.get_running_loop()
+        for fd, known in list(self._fds.items()):
+            if known is gcs_link:
+                loop.remove_reader(fd)
+                del self._fds[fd]
+        fd = gcs_link.fileno()
+        if fd is not None:
+            self._fds[fd] = gcs_link
+            loop.add_reader(fd, self._on_readable, gcs_link)
+
+    def _on_readable(self, gcs_link: GcsLink) -> None:
+        now = time.monotonic()
+        for msg in gcs_link.receive():
+            self.service.handle(gcs_link, msg, now)
+        if gcs_link.fileno() not in self._fds:      # tcpin: the listener became the connection
+            self._watch(gcs_link)
+
+    async def run(self, stop: asyncio.Event) -> None:
+        """Heartbeat, telemetry, GCS loss and protocol timeouts: wall clock, 100 Hz polling."""
+        while not stop.is_set():
+            self.service.poll(time.monotonic())
+            if self._tlog is not None:
+                self._tlog.flush()
+            await asyncio.sleep(POLL_PERIOD)
+
+    def close(self) -> None:
+        loop = asyncio.get_running_loop()
+        for fd in self._fds:
+            loop.remove_reader(fd)
+        self._fds.clear()
+        for gcs_link in self.links:
+            gcs_link.close()
+        if self._tlog is not None:
+            self._tlog.close()

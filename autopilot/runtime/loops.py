@@ -1,0 +1,80 @@
+"""The scheduler's two callbacks: the outer loop and the inner loop on the latest state.
+
+The outer tick runs the outer loop (for a single-rate controller, its whole step) on the
+latest accepted state; the inner tick runs the inner loop and the saturation stage, answers
+the state with the actuator frame and writes the tick-log row. Between outer ticks the inner
+loop carries Ω_d forward with Ω̇_d (the core does it, given the time since the outer tick).
+The supervisor's rules run around them: a stale state stops the output before the tick, a
+non-finite command disarms after it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from autopilot.runtime.scheduler import Tick
+from autopilot.runtime.tick_log import FAILSAFE_CODES, TickLogWriter
+from autopilot.runtime.vehicle_link import VehicleLink
+from autopilot.vehicle.core import ControlCore, TickResult
+from autopilot.vehicle.supervisor import Supervisor
+
+
+class ControlLoops:
+    def __init__(self, core: ControlCore, supervisor: Supervisor, link: VehicleLink, scheduler,
+                 log: TickLogWriter | None = None):
+        self.core = core
+        self.supervisor = supervisor
+        self.link = link
+        self.scheduler = scheduler
+        self.log = log
+        self._outer_time = 0.0
+        self._work_start: float | None = None   # perf_counter at the start of this tick's work
+
+    def outer(self, tick: Tick) -> None:
+        frame = self.link.frame
+        if frame is None:
+            return
+        self._work_start = time.perf_counter()
+        self.supervisor.check_state_age()
+        self.core.outer_tick(frame, tick.dt)
+        self._outer_time = tick.now
+
+    def inner(self, tick: Tick) -> None:
+        frame = self.link.frame
+        if frame is None:
+            return
+        if self._work_start is None:
+            self._work_start = time.perf_counter()
+        self.supervisor.check_state_age()
+        result = self.core.inner_tick(frame, tick.dt, since_outer=max(0.0, tick.now - self._outer_time))
+        self.supervisor.after_tick()
+        self.link.answer(frame, result.frame)
+        if self.log is not None:
+            self._write_row(frame, result, tick)
+        self._work_start = None
+
+    def _write_row(self, s, r: TickResult, tick: Tick) -> None:
+        row = self.log.row
+        row[0] = s.time_usec * 1e-6
+        row[1:4] = s.xi
+        row[4:7] = r.reference.xi if r.reference is not None else np.nan
+        row[7:11] = s.q
+        row[11:14] = s.V
+        row[14:17] = s.Omega
+        row[17] = r.command.thrust
+        row[18:21] = r.command.torque
+        row[21:25] = r.command.flags
+        row[25] = float(self.core.active)
+        row[26] = FAILSAFE_CODES[self.core.failsafe.value]
+        stats = self.scheduler.stats()[1]
+        # work is wall time on either clock: in lockstep the vehicle clock stands still meanwhile
+        row[27] = (time.perf_counter() - self._work_start) * 1e6 if self._work_start is not None else 0.0
+        row[28] = (tick.now - tick.deadline) * 1e6
+        row[29] = stats.overruns
+        row[30] = stats.missed
+        c = self.link.state_input.counters
+        row[31:35] = (c.lost, c.duplicate, c.out_of_order, c.invalid)
+        row[35:] = r.diag.values if r.diag is not None else np.nan
+        self.log.commit()

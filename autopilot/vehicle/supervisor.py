@@ -1,0 +1,444 @@
+"""The supervisor: modes, arming and failsafe rules, and the reference each mode flies.
+
+It decides every operator request (autopilot.requests) and every automatic transition (a
+failsafe, a recovery, the end of a mission), turns the mode into the reference the control
+core flies — built from where the vehicle is, at the vehicle time of the latest state — and
+says what happened through events. It reads the vehicle through a narrow `VehicleView`
+(latest state, its age, the link's age, lockstep or not) and is pure otherwise: no clock, no
+socket, no MAVLink; ages and frames are handed in, so every rule runs in a unit test.
+
+Failsafes (docs/gcs.md, "Failsafes"):
+- stale state (no fresh state for `stale_state_timeout` on the clock in use; in lockstep a
+  gap in the vehicle's time stamps) and link lost (no frame at all for `link_timeout`, wall
+  clock): zero output, mode SURFACE latched; flown once fresh state is back;
+- a non-finite controller command: zero output, disarmed;
+- GCS heartbeat lost: the configured action (continue, loiter, surface).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Protocol
+
+import numpy as np
+
+from autopilot.config import AutopilotConfig
+from autopilot.control.conditions import check_gain_conditions, max_admissible_speed
+from autopilot.control.params import ControllerParams
+from autopilot.frames import StateFrame
+from autopilot.geometry import quat_to_euler
+from autopilot.guidance import Envelope, PlanError, guided_to, guided_velocity, loiter_at, surface_from
+from autopilot.mission.items import GeodeticOrigin
+from autopilot.mission.progress import ProgressEvent, ProgressKind
+from autopilot.mission.runner import MissionRunner
+from autopilot.mission.trajectory_file import TrajectoryMission
+from autopilot.requests import (Arm, ChangeSpeed, Disarm, Event, GuidedPosition, GuidedVelocity, Outcome, Request,
+                                ReturnToLaunch, SetMode, StartMission)
+from autopilot.vehicle.core import ControlCore, Failsafe
+from autopilot.vehicle.modes import Decision, EndAction, FailsafeAction, Mode, ModeMachine
+
+Emit = Callable[[Event | ProgressEvent], None]
+ControllerFor = Callable[[AutopilotConfig], object]
+
+
+class VehicleView(Protocol):
+    """What the supervisor may read of the vehicle link (the runtime's VehicleLink)."""
+
+    lockstep: bool
+
+    @property
+    def frame(self) -> StateFrame | None: ...     # latest accepted state
+
+    def link_age(self) -> float: ...               # s, wall clock, since any frame (inf: none yet)
+
+    def state_age(self) -> float: ...              # s, clock in use, since a fresh state (inf: none yet)
+
+
+class Supervisor:
+    def __init__(self, core: ControlCore, view: VehicleView, config: AutopilotConfig, runner: MissionRunner,
+                 controller_for: ControllerFor, emit: Emit, *, trajectory: TrajectoryMission | None = None,
+                 arm_at_start: bool = False):
+        self.core = core
+        self.view = view
+        self.config = config
+        self.runner = runner
+        self.controller_for = controller_for
+        self.emit = emit
+        self.trajectory = trajectory            # the start-up TOML mission (--mission), flown in AUTO
+        self.modes = ModeMachine()
+        self.home_ned: np.ndarray | None = None
+        self._speed: float | None = None        # m/s set by DO_CHANGE_SPEED (None: the mission's)
+        self._guided_key: tuple | None = None   # the last GUIDED setpoint flown (repeats are ignored)
+        self._goto: np.ndarray | None = None    # where the reference runs to (GUIDED position, RTL home)
+        self._arm_pending = arm_at_start
+        self._last_failsafe = Failsafe.NONE
+        runner.on_change = self._on_mission_change
+        core.retarget(None, None)
+
+    # -- what the ground segment reads ---------------------------------------------------------
+    @property
+    def mode(self) -> Mode:
+        return self.modes.mode
+
+    @property
+    def armed(self) -> bool:
+        return self.core.armed
+
+    @property
+    def critical(self) -> bool:
+        """A failsafe is active (HEARTBEAT MAV_STATE_CRITICAL)."""
+        return self.core.failsafe is not Failsafe.NONE or self.modes.failsafe_hold is not None
+
+    @property
+    def origin(self) -> GeodeticOrigin:
+        g = self.config.geodetic
+        return GeodeticOrigin(g.lat_deg, g.lon_deg, g.alt_m)
+
+    def law_params(self) -> ControllerParams | None:
+        """The paper-law parameters of the controller flown (the profile's, not config.controller's,
+        when `tuned` flies); None for the baseline, which has no gain condition (38)."""
+        params = getattr(self.core.controller, "params", None)
+        return params if isinstance(params, ControllerParams) else None
+
+    def envelope(self) -> Envelope:
+        """The mission envelope, its speed capped by what (38) admits for the controller flown."""
+        params = self.law_params()
+        return self.config.mission.limited_by(max_admissible_speed(params)) if params else self.config.mission
+
+    def mission_valid(self) -> bool:
+        return bool(self.runner.items) or self.trajectory is not None
+
+    def max_ref_speed(self) -> float | None:
+        """The largest reference speed the vehicle is about to fly (for the gain conditions)."""
+        speeds = []
+        if self.core.reference is not None:
+            speeds.append(self.core.reference.max_speed)
+        if self.trajectory is not None:
+            speeds.append(self.trajectory.reference.max_speed)
+        if self._speed is not None:
+            speeds.append(self._speed)
+        return max(speeds) if speeds else None
+
+    def mission_state(self) -> tuple[int, int, int]:
+        """(seq, total, MISSION_STATE) for MISSION_CURRENT."""
+        return self.runner.mission_state(active=self.modes.mode is Mode.AUTO)
+
+    # -- operator requests -----------------------------------------------------------------------
+    def handle(self, request: Request) -> Outcome:
+        """Decide one operator request (docs/gcs.md, "Commands")."""
+        match request:
+            case Arm():
+                return self.arm()
+            case Disarm():
+                return self.disarm()
+            case SetMode(custom_mode=number):
+                if number not in Mode._value2member_map_:
+                    return Outcome.refused(f"Mode refused: unknown custom mode {number} "
+                                           f"({', '.join(f'{m.value} {m.name}' for m in Mode)})")
+                return self.set_mode(Mode(number))
+            case StartMission(first=first):
+                return self.mission_start(first)
+            case ChangeSpeed(speed=speed):
+                return self.change_speed(speed)
+            case ReturnToLaunch():
+                return self.return_to_launch()
+            case GuidedPosition() | GuidedVelocity():
+                return self.guided(request)
+        raise TypeError(f"not an operator request: {request!r}")
+
+    def arm(self) -> Outcome:
+        problems = []
+        stale = self._stale_reason()
+        if stale:
+            problems.append(stale)
+        speed = self.max_ref_speed()
+        params = self.law_params()
+        if speed is not None and params is not None:
+            problems += [f"{v.message} ({speed:g} m/s)" for v in check_gain_conditions(params, speed)]
+        decision = self.modes.arm(problems)
+        if not decision.accepted:
+            return Outcome.refused(f"Arm refused: {decision.reason}")
+        if not self.core.armed:
+            self.core.reset()
+            self.core.arm()
+            self.core.retarget(None, None)
+            self.home_ned = np.array(self.view.frame.xi, dtype=float)
+            self._event("armed (STANDBY): set a mode or start the mission")
+        return Outcome.ok()
+
+    def disarm(self) -> Outcome:
+        was = self.core.armed
+        self.modes.disarm()
+        self.core.disarm()
+        self.core.retarget(None, None)
+        if was:
+            self._event("disarmed")
+        return Outcome.ok()
+
+    def set_mode(self, mode: Mode) -> Outcome:
+        before = self.modes.mode
+        if mode.flying and self.view.frame is None:
+            return Outcome.refused(f"Mode refused: {mode.name} needs a vehicle state")
+        decision = self.modes.check(mode, self.mission_valid())
+        if not decision.accepted:
+            return Outcome.refused(f"Mode refused: {decision.reason}")
+        if decision.mode is not before:
+            problem = self._fly(decision.mode)
+            if problem:
+                return Outcome.refused(f"Mode refused: {problem}")
+            self.modes.enter(decision)
+            self._event(f"mode {before.name} -> {decision.mode.name}")
+        return Outcome.ok()
+
+    def mission_start(self, first: int) -> Outcome:
+        """MAV_CMD_MISSION_START: AUTO from item `first` (from the start when AUTO is entered anew)."""
+        if not self.mission_valid():
+            return Outcome.refused("Mode refused: no mission to start")
+        problem = self.runner.select(first)
+        if problem:
+            return Outcome.refused(f"Mission start refused: {problem}")
+        if self.modes.mode is Mode.AUTO:
+            problem = self._fly(Mode.AUTO)
+            return Outcome.refused(f"Mission start refused: {problem}") if problem else Outcome.ok()
+        return self.set_mode(Mode.AUTO)
+
+    def change_speed(self, speed: float) -> Outcome:
+        if not math.isfinite(speed) or speed <= 0:
+            return Outcome.refused(f"Speed refused: {speed:g} m/s (need > 0)")
+        params = self.law_params()
+        limit = max_admissible_speed(params) if params else self.config.mission.max_speed
+        if speed > limit:
+            why = "(38)" if params else "the mission envelope"
+            return Outcome.refused(f"Speed refused: {speed:g} m/s exceeds {limit:.3g} m/s allowed by {why}")
+        self._speed = speed
+        self._event(f"speed set to {speed:g} m/s")
+        if self._goto is not None and self.modes.mode in (Mode.GUIDED, Mode.LOITER):
+            xi, heading, t = self._pose()       # a GUIDED position or RTL: on to the same point
+            self.core.retarget(guided_to(xi, heading, self._goto, self.envelope(), speed=speed, t0=t), 0.0)
+        elif self.modes.mode in (Mode.AUTO, Mode.LOITER, Mode.SURFACE):
+            self._fly(self.modes.mode)          # replan from here at the new speed
+        return Outcome.ok()
+
+    def return_to_launch(self) -> Outcome:
+        """Run to the launch point (home) at its depth and loiter through it; shown as LOITER."""
+        if self.home_ned is None or self.view.frame is None:
+            return Outcome.refused("RTL refused: no home position yet")
+        outcome = self.set_mode(Mode.LOITER)
+        if not outcome.accepted:
+            return outcome
+        xi, heading, t = self._pose()
+        self.core.retarget(guided_to(xi, heading, self.home_ned, self.envelope(), speed=self._speed, t0=t), 0.0)
+        self._goto = np.array(self.home_ned, dtype=float)
+        self._event("returning to launch")
+        return outcome
+
+    def guided(self, request: GuidedPosition | GuidedVelocity) -> Outcome:
+        """In GUIDED: a position → run there and loiter through it; a velocity → hold that course
+        and climb angle. The builders make the reference smooth."""
+        if self.modes.mode is not Mode.GUIDED:
+            return Outcome.refused("GUIDED target ignored: not in GUIDED")
+        xi, heading, t = self._pose()
+        env = self.envelope()
+        if isinstance(request, GuidedPosition):
+            target = np.asarray(request.target, dtype=float) + (xi if request.relative else 0.0)
+            key = ("pos", *np.round(target, 2))
+            build = lambda: guided_to(xi, heading, target, env, speed=self._speed, t0=t)  # noqa: E731
+        else:
+            velocity = np.asarray(request.velocity, dtype=float)
+            key = ("vel", *np.round(velocity, 3))
+            build = lambda: guided_velocity(xi, heading, velocity, env, t0=t)  # noqa: E731
+        if not np.all(np.isfinite(key[1:])):
+            return Outcome.refused("GUIDED target ignored: non-finite values")
+        if key == self._guided_key:
+            return Outcome.ok()
+        try:
+            ref = build()
+        except (PlanError, ValueError) as exc:
+            return Outcome.refused(f"GUIDED target refused: {exc}")
+        self._guided_key = key
+        self._goto = target if key[0] == "pos" else None
+        self.core.retarget(ref, 0.0)
+        return Outcome.ok()
+
+    # -- parameters ---------------------------------------------------------------------------------
+    def apply_config(self, config: AutopilotConfig) -> None:
+        """A new parameter set: a profile switch (only accepted disarmed) brings a new controller,
+        started fresh; other changes keep the controller state (same layout)."""
+        old_profile = self.config.profile
+        self.config = config
+        if config.profile != old_profile:
+            self.core.set_controller(self.controller_for(config))
+            self._event(f"controller profile {old_profile} -> {config.profile}")
+        else:
+            self.core.set_params(self.controller_for(config))
+
+    # -- the vehicle link: states, timeouts, the controller's own failsafe -------------------------
+    def on_state(self, frame: StateFrame, *, new_epoch: bool, gap: float | None) -> None:
+        """A fresh state, accepted by the state input, before the loops run on it. `gap`: the
+        vehicle time since the previous state of the same epoch (s), None for the first."""
+        if new_epoch:
+            self._event(f"vehicle clock restarted (epoch {frame.epoch}); controller and mission clock reset")
+            self.core.reset()
+        elif self.view.lockstep and gap is not None and gap > self.config.failsafes.stale_state_timeout:
+            self.enter_failsafe(Failsafe.STALE_STATE, f"state gap of {gap:.3f} s")
+        if self.home_ned is None:
+            self.home_ned = np.array(frame.xi, dtype=float)
+        if self.modes.mode is Mode.AUTO:
+            for ev in self.runner.update(frame.time_usec * 1e-6, frame.xi):
+                self._progress(ev)
+        if self.core.failsafe in (Failsafe.STALE_STATE, Failsafe.LINK_LOST):
+            self._event(f"fresh state again: leaving the {self.core.failsafe.value} failsafe")
+            self.core.clear_failsafe()
+            self.core.reset()
+            self._recovered()
+        if self._arm_pending:          # --arm: arm at the first state, into AUTO if a mission is loaded
+            self._arm_pending = False
+            outcome = self.arm()
+            if outcome.accepted and self.trajectory is not None:
+                outcome = self.set_mode(Mode.AUTO)
+            if outcome.reason:
+                self._event(outcome.reason)
+
+    def check_state_age(self) -> None:
+        """Real time, before each inner tick: a state older than the stale timeout stops the output."""
+        age = self.view.state_age()
+        if not self.view.lockstep and math.isfinite(age) and age > self.config.failsafes.stale_state_timeout:
+            self.enter_failsafe(Failsafe.STALE_STATE, f"no fresh state for {age:.3f} s")
+
+    def check_link(self) -> bool:
+        """Wall-clock housekeeping: True while the link is lost (the caller keeps sending zeros)."""
+        age = self.view.link_age()
+        if math.isfinite(age) and age > self.config.failsafes.link_timeout:
+            self.enter_failsafe(Failsafe.LINK_LOST, f"no frame from the vehicle for {age:.2f} s")
+            return True
+        return False
+
+    def after_tick(self) -> None:
+        """After an inner tick: a non-finite command latched the controller failsafe → disarm."""
+        failsafe = self.core.failsafe
+        if failsafe is Failsafe.CONTROLLER and self._last_failsafe is not Failsafe.CONTROLLER:
+            self.emit(Event.critical("FAILSAFE controller produced a non-finite command: "
+                                     "zero thrust and torque until re-armed"))
+            self.modes.disarm()
+            self.core.retarget(None, None)
+        self._last_failsafe = failsafe
+
+    def enter_failsafe(self, reason: Failsafe, why: str) -> None:
+        if self.core.failsafe is not reason:
+            self.emit(Event.critical(f"FAILSAFE {reason.value}: {why}; zero thrust and torque"))
+            self._failsafe_mode(reason.value, FailsafeAction.SURFACE)
+        self.core.set_failsafe(reason)
+
+    def _recovered(self) -> None:
+        """Fresh state after a stale/lost failsafe: fly the current mode from where we are."""
+        if self.modes.mode.flying:
+            self._fly(self.modes.mode)
+        if self.modes.failsafe_hold in (Failsafe.STALE_STATE.value, Failsafe.LINK_LOST.value):
+            self.modes.clear_failsafe()
+
+    # -- the ground station's heartbeat --------------------------------------------------------------
+    def gcs_lost(self, why: str) -> None:
+        action = FailsafeAction(self.config.gcs.loss_action)
+        self.emit(Event.critical(f"FAILSAFE gcs_lost: {why}; action {action.value}"))
+        self._failsafe_mode("gcs_lost", action)
+
+    def gcs_regained(self) -> None:
+        self._event("GCS heartbeat regained")
+        if self.modes.failsafe_hold == "gcs_lost":
+            self.modes.clear_failsafe()
+
+    # -- missions ---------------------------------------------------------------------------------------
+    def _on_mission_change(self, what: str) -> str | None:
+        """The runner installed a new mission or current item: while AUTO flies, fly it from here."""
+        if self.modes.mode is not Mode.AUTO:
+            return None
+        if what == "current":
+            return self._fly(Mode.AUTO)
+        problem = self._fly(Mode.AUTO)
+        if problem:
+            self.modes.mission_unflyable()
+            self._fly(Mode.LOITER)
+            self.emit(Event.warning(f"WARNING new mission: {problem}; mode LOITER"))
+        return None
+
+    def _progress(self, ev: ProgressEvent) -> None:
+        if ev.kind is ProgressKind.REACHED:
+            self._event(f"mission item {ev.seq} reached")
+        elif ev.kind is ProgressKind.MISSED:
+            self.emit(Event.warning(f"WARNING mission item {ev.seq} missed (not within its acceptance radius); "
+                                    "skipped"))
+        elif ev.kind is ProgressKind.COMPLETE:
+            self._mission_finished()
+        self.emit(ev)
+
+    def _mission_finished(self) -> None:
+        """The plan already flies the end action (loiter at the last item, surface, or run home
+        and loiter): only the mode changes, the reference goes on."""
+        action = EndAction(self.runner.end_action or self.config.mission.end_action)
+        decision = self.modes.mission_finished(action)
+        if decision.accepted:
+            self._event(f"{decision.reason}: mode {decision.mode.name}")
+
+    # -- helpers ----------------------------------------------------------------------------------------
+    def _event(self, text: str) -> None:
+        self.emit(Event(text))
+
+    def _stale_reason(self) -> str | None:
+        """None when the state is fresh enough to arm, else why not."""
+        view, fs = self.view, self.config.failsafes
+        if view.frame is None:
+            return "no vehicle state received yet"
+        if view.link_age() > fs.link_timeout:
+            return f"no frame from the vehicle for {view.link_age():.1f} s"
+        if not view.lockstep and view.state_age() > fs.stale_state_timeout:
+            return f"vehicle state is {view.state_age():.2f} s old"
+        if self.core.failsafe is not Failsafe.NONE and self.core.failsafe is not Failsafe.CONTROLLER:
+            return f"failsafe {self.core.failsafe.value} active"
+        return None
+
+    def _failsafe_mode(self, why: str, action: FailsafeAction) -> Decision:
+        before = self.modes.mode
+        decision = self.modes.failsafe(why, action)
+        if decision.accepted and decision.mode is not before:
+            self._fly(decision.mode)
+            self._event(f"mode {before.name} -> {decision.mode.name} ({why})")
+        return decision
+
+    def _pose(self) -> tuple[np.ndarray, float, float]:
+        """(ξ NED, heading rad from north, vehicle time s) of the latest state."""
+        f = self.view.frame
+        return np.array(f.xi, dtype=float), float(quat_to_euler(np.asarray(f.q, dtype=float))[2]), f.time_usec * 1e-6
+
+    def _fly(self, mode: Mode) -> str | None:
+        """Point the core at the reference of `mode`, built from where the vehicle is now; a
+        sentence when that cannot be done (the caller keeps the previous mode)."""
+        core = self.core
+        self._guided_key = None
+        self._goto = None
+        if mode is Mode.STANDBY:
+            core.retarget(None, None)
+            return None
+        if self.view.frame is None:
+            return "no vehicle state yet"
+        xi, heading, t = self._pose()
+        env = self.envelope()
+        if mode is Mode.AUTO:
+            if self.runner.items:
+                try:
+                    reference = self.runner.plan(xi, heading, t, env, self.home_ned, self._speed)
+                except PlanError as exc:
+                    return f"cannot plan the mission from here: {exc}"
+                core.retarget(reference, 0.0)
+                return None
+            m = self.trajectory
+            if m is None:
+                return "no mission"
+            core.retarget(m.reference, m.time_origin if m.time_origin is not None else t)
+            return None
+        if mode is Mode.LOITER or mode is Mode.GUIDED:     # GUIDED holds a loiter until a setpoint comes
+            core.retarget(loiter_at(xi, heading, env, speed=self._speed, t0=t), 0.0)
+            return None
+        if mode is Mode.SURFACE:
+            core.retarget(surface_from(xi, heading, env, speed=self._speed, t0=t), 0.0)
+            return None
+        return f"no reference for {mode.name}"
