@@ -1,0 +1,201 @@
+"""Unit tier: the GCS service decodes MAVLink into typed requests and answers with
+COMMAND_ACK / STATUSTEXT, against a fake vehicle and fake links (no socket)."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as M  # noqa: E402
+
+from autopilot.config import load_autopilot_config  # noqa: E402
+from autopilot.links.gcs.params import ParamTable  # noqa: E402
+from autopilot.links.gcs.service import GcsService  # noqa: E402
+from autopilot.links.gcs.telemetry import Snapshot  # noqa: E402
+from autopilot.mission.progress import ProgressEvent, ProgressKind  # noqa: E402
+from autopilot.requests import (Arm, ChangeSpeed, Disarm, Event, GuidedPosition, GuidedVelocity, Outcome,  # noqa: E402
+                                ReturnToLaunch, SetMode, Severity, StartMission)
+
+CONFIG = load_autopilot_config()
+GCS = (255, 190)
+
+
+def wire(msg, src=GCS):
+    buf = msg.pack(M.MAVLink(None, srcSystem=src[0], srcComponent=src[1]))
+    return M.MAVLink(None).decode(bytearray(buf))
+
+
+class Link:
+    def __init__(self):
+        self.sent: list = []
+        self.intervals: dict = {}
+        self.next_due: dict = {}
+        self.last_gcs_heartbeat = None
+
+    def send(self, msg) -> None:
+        self.sent.append(msg)
+
+    def of(self, kind: str) -> list:
+        return [m for m in self.sent if m.get_type() == kind]
+
+    def texts(self) -> list[str]:
+        """STATUSTEXTs, their MAVLink 2 chunks (same id) joined."""
+        out: list[str] = []
+        last_id = 0
+        for m in self.of("STATUSTEXT"):
+            if m.id and m.id == last_id:
+                out[-1] += m.text
+            else:
+                out.append(m.text)
+            last_id = m.id
+        return out
+
+
+class Vehicle:
+    """Records the requests; refuses what `refuse` names."""
+
+    armed = False
+
+    def __init__(self, refuse: str = ""):
+        self.requests: list = []
+        self.refuse = refuse
+        self.lost: list = []
+
+    def handle(self, request):
+        self.requests.append(request)
+        return Outcome.refused(self.refuse) if self.refuse else Outcome.ok()
+
+    def max_ref_speed(self):
+        return 1.0
+
+    def gcs_lost(self, why):
+        self.lost.append(why)
+
+    def gcs_regained(self):
+        self.lost.append("regained")
+
+
+def make(vehicle=None, links=2):
+    vehicle = vehicle or Vehicle()
+    links = [Link() for _ in range(links)]
+    applied = []
+    snap = Snapshot(time_boot_ms=1, custom_mode=1, armed=True, critical=False, flying=True, auto=True,
+                    mission_seq=3, mission_total=5, mission_state=M.MISSION_STATE_ACTIVE)
+    service = GcsService(links, CONFIG, ParamTable(CONFIG), vehicle, lambda: snap, applied.append,
+                         sysid=1, compid=1, params_path=None)
+    return service, vehicle, links, applied
+
+
+def command(cmd, *params):
+    p = list(params) + [0.0] * (7 - len(params))
+    return wire(M.MAVLink_command_long_message(1, 1, cmd, 0, *p))
+
+
+def test_commands_become_typed_requests_acked_on_the_asking_link():
+    service, vehicle, (a, b), _ = make()
+    for msg in (command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1), command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0),
+                command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3),
+                command(M.MAV_CMD_MISSION_START, 2), command(M.MAV_CMD_DO_CHANGE_SPEED, 1, 0.6),
+                command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)):
+        service.handle(a, msg, 0.0)
+    assert vehicle.requests == [Arm(), Disarm(), SetMode(3), StartMission(2), ChangeSpeed(np.float32(0.6)),
+                                ReturnToLaunch()]
+    acks = a.of("COMMAND_ACK")
+    assert len(acks) == 6 and all(ack.result == M.MAV_RESULT_ACCEPTED for ack in acks)
+    assert all((ack.target_system, ack.target_component) == GCS for ack in acks)
+    assert not b.sent, "a command's answer goes back on the link it came on"
+
+
+def test_a_refusal_is_denied_with_a_statustext_on_every_link():
+    service, vehicle, (a, b), _ = make(Vehicle(refuse="Arm refused: no vehicle state received yet"))
+    service.handle(a, command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
+    assert a.of("COMMAND_ACK")[0].result == M.MAV_RESULT_DENIED
+    for link in (a, b):
+        text = link.of("STATUSTEXT")
+        assert link.texts() == ["Arm refused: no vehicle state received yet"]
+        assert text[0].severity == M.MAV_SEVERITY_WARNING
+
+
+def test_a_mode_without_the_custom_flag_or_not_whole_is_refused_before_the_vehicle():
+    service, vehicle, (a, _), _ = make()
+    service.handle(a, command(M.MAV_CMD_DO_SET_MODE, 0, 1), 0.0)
+    service.handle(a, command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 2.5), 0.0)
+    assert not vehicle.requests
+    assert [ack.result for ack in a.of("COMMAND_ACK")] == [M.MAV_RESULT_DENIED] * 2
+    texts = a.texts()
+    assert "CUSTOM_MODE_ENABLED" in texts[0] and "2.5" in texts[1], texts
+
+
+def test_an_unknown_command_is_unsupported():
+    service, vehicle, (a, _), _ = make()
+    service.handle(a, command(M.MAV_CMD_DO_SET_SERVO, 1, 1500), 0.0)
+    assert a.of("COMMAND_ACK")[0].result == M.MAV_RESULT_UNSUPPORTED and not vehicle.requests
+
+
+def test_position_targets_are_decoded_by_frame_and_type_mask():
+    service, vehicle, (a, _), _ = make()
+    ignore_pos = (M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                  | M.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+    ignore_vel = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                  | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+
+    def target(frame, mask, xyz=(10.0, 20.0, 3.0), v=(0.5, 0.0, 0.1)):
+        return wire(M.MAVLink_set_position_target_local_ned_message(0, 1, 1, frame, mask, *xyz, *v,
+                                                                     0, 0, 0, 0, 0))
+
+    service.handle(a, target(M.MAV_FRAME_LOCAL_NED, ignore_vel), 0.0)
+    service.handle(a, target(M.MAV_FRAME_LOCAL_OFFSET_NED, ignore_vel), 0.0)
+    service.handle(a, target(M.MAV_FRAME_LOCAL_NED, ignore_pos), 0.0)
+    service.handle(a, target(M.MAV_FRAME_BODY_NED, ignore_vel), 0.0)
+    service.handle(a, target(M.MAV_FRAME_LOCAL_NED, ignore_pos | ignore_vel), 0.0)
+    pos, rel, vel = vehicle.requests
+    assert isinstance(pos, GuidedPosition) and not pos.relative and np.allclose(pos.target, [10, 20, 3])
+    assert isinstance(rel, GuidedPosition) and rel.relative
+    assert isinstance(vel, GuidedVelocity) and np.allclose(vel.velocity, [0.5, 0.0, 0.1])
+    texts = a.texts()
+    assert any("frame 8" in t for t in texts) and any("neither position nor velocity" in t for t in texts), texts
+
+
+def test_param_set_applies_echoes_to_every_link_and_a_rejection_keeps_the_value():
+    service, vehicle, (a, b), applied = make()
+    service.handle(a, wire(M.MAVLink_param_set_message(1, 1, b"INR_K1_Z", 1234.0, M.MAV_PARAM_TYPE_REAL32)), 0.0)
+    assert len(applied) == 1 and applied[0].controller.inner.K1[2] == 1234.0
+    for link in (a, b):
+        echo = link.of("PARAM_VALUE")[-1]
+        assert echo.param_id == "INR_K1_Z" and echo.param_value == 1234.0
+    service.handle(a, wire(M.MAVLink_param_set_message(1, 1, b"INR_K1_Z", math.nan, M.MAV_PARAM_TYPE_REAL32)), 0.0)
+    assert len(applied) == 1 and b.of("PARAM_VALUE")[-1].param_value == 1234.0, "the old value is echoed"
+    assert any("INR_K1_Z" in t and "finite" in t for t in b.texts()), b.texts()
+
+
+def test_events_and_mission_progress_go_out_as_mavlink():
+    service, _, (a, b), _ = make()
+    service.event(Event.critical("FAILSAFE link_lost: no frame from the vehicle for 1.20 s; zero thrust and torque"))
+    service.mission_event(ProgressEvent(ProgressKind.REACHED, 2))
+    service.mission_event(ProgressEvent(ProgressKind.CURRENT, 3))
+    for link in (a, b):
+        chunks = link.of("STATUSTEXT")
+        assert len(chunks) == 2 and chunks[0].severity == Severity.CRITICAL, "a long text in 50-character chunks"
+        assert "".join(c.text for c in chunks).startswith("FAILSAFE link_lost")
+        assert link.of("MISSION_ITEM_REACHED")[0].seq == 2
+        current = link.of("MISSION_CURRENT")[0]
+        assert (current.seq, current.total, current.mission_state) == (3, 5, M.MISSION_STATE_ACTIVE)
+
+
+def test_gcs_heartbeat_loss_and_regain_reach_the_vehicle_once_each():
+    service, vehicle, (a, _), _ = make()
+    hb = wire(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+    service.handle(a, hb, 10.0)
+    service.poll(14.0)
+    assert vehicle.lost == []
+    service.poll(15.5)
+    service.poll(16.0)
+    assert len(vehicle.lost) == 1 and "no GCS heartbeat for 5.5 s" in vehicle.lost[0]
+    service.handle(a, hb, 17.0)
+    assert vehicle.lost[-1] == "regained"
+    beats = a.of("HEARTBEAT")
+    assert beats and beats[0].type == M.MAV_TYPE_SUBMARINE and beats[0].custom_mode == 1
+    assert beats[0].base_mode & M.MAV_MODE_FLAG_AUTO_ENABLED and beats[0].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
