@@ -43,10 +43,15 @@ POSITION_COMMANDS = frozenset({mavlink2.MAV_CMD_NAV_WAYPOINT, mavlink2.MAV_CMD_N
 SUPPORTED_COMMANDS = POSITION_COMMANDS | {mavlink2.MAV_CMD_DO_CHANGE_SPEED,
                                           mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH}
 
+#: MISSION_ITEM_INT x/y: degrees · 1e7 in the global frames, metres · 1e4 in MAV_FRAME_LOCAL_NED.
+LATLON_SCALE = 1e7
+LOCAL_SCALE = 1e4
+
 _FLOAT_FIELDS = ("param1", "param2", "param3", "param4", "z")
 
 
-def _f32(value: float) -> float:
+def f32(value: float) -> float:
+    """The float32 a MAVLink float field carries for `value` (the tree's one rounding helper)."""
     return float(np.float32(value))
 
 
@@ -80,7 +85,7 @@ class MissionItem:
 
     def __post_init__(self):
         for name in _FLOAT_FIELDS:
-            object.__setattr__(self, name, _f32(getattr(self, name)))
+            object.__setattr__(self, name, f32(getattr(self, name)))
         for name in ("seq", "frame", "command", "current", "autocontinue", "x", "y", "mission_type"):
             object.__setattr__(self, name, int(getattr(self, name)))
 
@@ -153,9 +158,9 @@ class MissionItem:
 def _scale_legacy(frame: int, command: int, x: float, y: float) -> tuple[int, int]:
     """MISSION_ITEM carries x/y as floats: degrees (global) or metres (local)."""
     if frame in GLOBAL_FRAMES:
-        scale = 1e7
+        scale = LATLON_SCALE
     elif frame in LOCAL_FRAMES:
-        scale = 1e4
+        scale = LOCAL_SCALE
     else:
         scale = 1.0
     def conv(v: float) -> int:
@@ -241,9 +246,9 @@ def waypoint_item(seq: int, ned, origin: GeodeticOrigin | None = None, command: 
     given (what QGC and MAVProxy show on a map), otherwise MAV_FRAME_LOCAL_NED."""
     if origin is None:
         return MissionItem(seq, mavlink2.MAV_FRAME_LOCAL_NED, command, param1=param1, param2=param2,
-                           param3=param3, param4=param4, x=round(ned[0] * 1e4), y=round(ned[1] * 1e4),
-                           z=float(ned[2]))
+                           param3=param3, param4=param4, x=round(ned[0] * LOCAL_SCALE),
+                           y=round(ned[1] * LOCAL_SCALE), z=float(ned[2]))
     lat, lon, depth = origin.to_geodetic(ned)
     return MissionItem(seq, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command, param1=param1,
-                       param2=param2, param3=param3, param4=param4, x=round(lat * 1e7),
-                       y=round(lon * 1e7), z=-depth)
+                       param2=param2, param3=param3, param4=param4, x=round(lat * LATLON_SCALE),
+                       y=round(lon * LATLON_SCALE), z=-depth)

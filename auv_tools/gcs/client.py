@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import os
-import struct
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -23,6 +22,8 @@ from typing import Callable, Iterable
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from autopilot.mission.items import f32  # noqa: E402
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 GCS_SYSTEM_ID = 255                  # the usual ground-station system id
@@ -34,10 +35,6 @@ PARAM_REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
 STATUSTEXT_CHUNK = 50                # characters of STATUSTEXT.text
 
 Progress = Callable[[int, int], None]     # (done, total)
-
-
-def _f32(value: float) -> float:
-    return struct.unpack("<f", struct.pack("<f", value))[0]
 
 
 def enum_name(enum: str, value: int) -> str:
@@ -494,7 +491,7 @@ class GcsClient:
                                     f"PARAM_VALUE {name}", lambda m: m.param_id == name)
             except GcsTimeout:
                 continue
-            wanted = _f32(value)             # what REAL32 can hold of the requested value
+            wanted = f32(value)              # what REAL32 can hold of the requested value
             if msg.param_value != wanted and not (math.isnan(wanted) and math.isnan(msg.param_value)):
                 self.listen(0.1)
                 raise Refused(f"setting {name} to {value:g}", 0,
