@@ -11,9 +11,13 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from autopilot.argtypes import positive_float, speed_factor
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+
+if TYPE_CHECKING:
+    from autopilot.mission.items import Mission
 
 DEFAULT_OUT = Path("out") / "demo"
 STALL_S = 30.0          # s wall without the vehicle's time advancing: the flight is stuck
@@ -148,7 +152,7 @@ def _write_child_logs(flight, out: Path) -> None:
                                     f"--- stderr\n{child.text('stderr')}\n")
 
 
-def _fly_uploaded_mission(items: list[dict], gcs_url: str, err) -> None:
+def _fly_uploaded_mission(items: Mission, gcs_url: str, err) -> None:
     """Upload, arm, AUTO, start through the GCS link: the path `auv mission upload` etc. take."""
     from auv_tools.gcs.client import GcsClient
 

@@ -7,12 +7,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from auv_tools.cli import EXIT_OK, EXIT_USAGE
 from autopilot.argtypes import finite_float, positive_float
-from auv_tools.commands._vehicle import (add_link_options, progress_bar, run_guarded,
-                               stderr, with_vehicle)
-from auv_tools.missions import (Anchor, MissionFileError, circle_items, describe, file_kind, format_toml,
-                                     helix_items, item_differences, lawnmower_items, read_mission, write_mission)
+from auv_tools.cli import EXIT_OK, EXIT_USAGE
+from auv_tools.commands._vehicle import add_link_options, progress_bar, run_guarded, stderr, with_vehicle
+from auv_tools.missions import (MissionFileError, describe, file_kind, format_mission, item_differences,
+                                read_mission, write_mission)
+from auv_tools.missions.generators import Anchor, circle, helix, lawnmower
 
 FORMATS = ".plan (QGroundControl JSON), .waypoints (QGC WPL 110) or .toml (docs/missions-cli.md)"
 
@@ -103,19 +103,19 @@ def _anchor(args) -> Anchor:
 
 
 def _build_circle(args):
-    return circle_items(args.radius, args.speed, _anchor(args), args.depth, args.turns, args.clockwise)
+    return circle(args.radius, args.speed, _anchor(args), args.depth, args.turns, args.clockwise)
 
 
 def _build_helix(args):
     entry = args.entry if args.entry is not None else 2 * args.radius + 30.0
     if entry <= args.radius:
         raise MissionFileError("arguments", None, f"--entry {entry:g} m must be outside the circle (> --radius)")
-    return helix_items(args.radius, args.speed, args.turns, args.depth_change, _anchor(args), args.depth,
+    return helix(args.radius, args.speed, args.turns, args.depth_change, _anchor(args), args.depth,
                        args.clockwise, entry=entry)
 
 
 def _build_lawnmower(args):
-    return lawnmower_items(args.width, args.height, args.spacing, args.heading, _anchor(args), args.depth,
+    return lawnmower(args.width, args.height, args.spacing, args.heading, _anchor(args), args.depth,
                            args.speed, args.acceptance_radius or 0.0)
 
 
@@ -184,7 +184,7 @@ def run_generator(args) -> int:
             write_mission(args.output, items)
             stderr.print(f"{len(items)} items written to {args.output}", markup=False)
         if not args.upload and args.output is None:
-            sys.stdout.write(format_toml(items, args.mission_command))
+            sys.stdout.write(format_mission("toml", items, name=args.mission_command))
         if args.upload:
             return with_vehicle(name, args, lambda c: _upload(c, items, False, args.timeout))
         return EXIT_OK

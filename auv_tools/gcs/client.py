@@ -17,13 +17,13 @@ import os
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Sequence
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from autopilot.mission.items import f32  # noqa: E402
+from autopilot.mission.items import Mission, MissionItem, f32  # noqa: E402
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 GCS_SYSTEM_ID = 255                  # the usual ground-station system id
@@ -319,25 +319,24 @@ class GcsClient:
             self.listen(0.1)
             raise Refused(what, msg.type, enum_name("MAV_MISSION_RESULT", msg.type), self.telemetry.texts_since(t0))
 
-    def mission_upload(self, items: list[dict], *, progress: Progress | None = None,
+    def mission_upload(self, items: Sequence[MissionItem], *, progress: Progress | None = None,
                        timeout: float | None = None, item_timeout: float = 1.5) -> None:
-        """Upload (MISSION_COUNT, answer each MISSION_REQUEST_INT / MISSION_REQUEST, final
-        MISSION_ACK). A silence of `item_timeout` s resends the last message; the whole transfer
-        fails after `timeout` s of silence. Refused carries the MAV_MISSION_RESULT."""
+        """Upload (MISSION_COUNT, answer each MISSION_REQUEST_INT / MISSION_REQUEST with the item
+        as MISSION_ITEM_INT, final MISSION_ACK); item i goes as seq i. A silence of `item_timeout` s
+        resends the last message; the whole transfer fails after `timeout` s of silence. Refused
+        carries the MAV_MISSION_RESULT."""
         timeout = self.timeout if timeout is None else timeout
-        total = len(items)
+        ts, tc = self.target_system, self.target_component
+        messages = [item.with_(seq=seq).to_message(ts, tc) for seq, item in enumerate(items)]
+        total = len(messages)
         t0 = time.monotonic()
         sent: set[int] = set()
 
         def send_count():
-            self.mav.mission_count_send(self.target_system, self.target_component, total, MISSION_TYPE)
+            self.mav.mission_count_send(ts, tc, total, MISSION_TYPE)
 
         def send_item(seq):
-            it = items[seq]
-            self.mav.mission_item_int_send(
-                self.target_system, self.target_component, seq, it["frame"], it["command"],
-                it.get("current", 0), it["autocontinue"], it["param1"], it["param2"], it["param3"],
-                it["param4"], it["x"], it["y"], it["z"], MISSION_TYPE)
+            self.mav.send(messages[seq])
 
         last_sent: Callable[[], None] = send_count
         send_count()
@@ -374,9 +373,9 @@ class GcsClient:
                 last_resend = now
 
     def mission_download(self, *, progress: Progress | None = None, timeout: float | None = None,
-                         item_timeout: float = 1.0) -> list[dict]:
+                         item_timeout: float = 1.0) -> Mission:
         """Download (MISSION_REQUEST_LIST → MISSION_COUNT, MISSION_REQUEST_INT per item, final
-        MISSION_ACK), re-requesting on silence; the items as MISSION_ITEM_INT field dicts."""
+        MISSION_ACK), re-requesting on silence."""
         timeout = self.timeout if timeout is None else timeout
         ts, tc = self.target_system, self.target_component
 
@@ -404,13 +403,11 @@ class GcsClient:
         for seq in range(count):
             msg = request(lambda seq=seq: self.mav.mission_request_int_send(ts, tc, seq, MISSION_TYPE),
                           is_type("MISSION_ITEM_INT", seq=seq), f"MISSION_ITEM_INT {seq}")
-            items.append({name: getattr(msg, name) for name in
-                          ("seq", "frame", "command", "current", "autocontinue", "param1", "param2",
-                           "param3", "param4", "x", "y", "z", "mission_type")})
+            items.append(MissionItem.from_message(msg))
             if progress:
                 progress(seq + 1, count)
         self.mav.mission_ack_send(ts, tc, mavlink2.MAV_MISSION_ACCEPTED, MISSION_TYPE)
-        return items
+        return Mission.of(items)
 
     def mission_clear(self, *, timeout: float | None = None) -> None:
         """MISSION_CLEAR_ALL until its MISSION_ACK (Refused unless accepted)."""

@@ -10,6 +10,7 @@ import math
 
 import pytest
 
+from autopilot.mission.items import LOCAL_SCALE, mavlink2
 from auv_tools import missions as mf
 from auv_tools.sitl_pair import free_port
 from ground_vehicle import REPO, GroundVehicle, auv
@@ -66,7 +67,7 @@ def test_cli_uploads_flies_and_reports_every_waypoint_in_order(vehicle, tmp_path
     run = ok(auv("start", "--wait", "--wait-timeout", "300", *url, timeout=360), "start --wait")
     reached = [line for line in run.stdout.splitlines() if line.startswith("reached item ")]
     seqs = [int(line.split()[2]) for line in reached]
-    waypoints = [i["seq"] for i in sent if i["command"] == mf.NAV_WAYPOINT]
+    waypoints = [i.seq for i in sent if i.command == mavlink2.MAV_CMD_NAV_WAYPOINT]
     assert [s for s in seqs if s in waypoints] == waypoints, \
         f"wanted MISSION_ITEM_REACHED for {waypoints} in order, got {seqs}\n{run.stderr}\n{vehicle.tails()}"
     for line in reached:
@@ -76,7 +77,7 @@ def test_cli_uploads_flies_and_reports_every_waypoint_in_order(vehicle, tmp_path
         words = line.split()
         north, east = float(words[words.index("N") + 1]), float(words[words.index("E") + 1])
         item = sent[seq]
-        miss = math.hypot(north - item["x"] / mf.LOCAL_SCALE, east - item["y"] / mf.LOCAL_SCALE)
+        miss = math.hypot(north - item.x / LOCAL_SCALE, east - item.y / LOCAL_SCALE)
         assert miss < REACH_TOLERANCE_M, f"item {seq} reported reached {miss:.1f} m away from it: {line}"
 
     snap = json.loads(ok(auv("monitor", "--once", "--json", "--listen", "1.5", *url), "monitor --once").stdout)

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from auv_tools import missions as mf
+from auv_tools.missions.generators import Anchor, lawnmower
 from ground_vehicle import GroundVehicle
 
 MAVPROXY = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent))
@@ -86,7 +87,7 @@ def vehicle(tmp_path):
 def test_mavproxy_loads_a_mission_downloads_parameters_arms_and_sets_the_mode(vehicle, tmp_path):
     assert MAVPROXY, "mavproxy.py is not installed beside this interpreter (pip install -e .[test])"
     # MAVProxy scales x/y of position items by 1e7 whatever the frame: give it global items
-    items = mf.lawnmower_items(40, 60, 40, 75.0, mf.Anchor(lat=43.5, lon=-2.0), depth=10.0, speed=0.8)
+    items = lawnmower(40, 60, 40, 75.0, Anchor(lat=43.5, lon=-2.0), depth=10.0, speed=0.8)
     wp_file = tmp_path / "survey.waypoints"
     mf.write_mission(wp_file, items)
     state = tmp_path / "mavproxy"
@@ -122,6 +123,6 @@ def test_mavproxy_loads_a_mission_downloads_parameters_arms_and_sets_the_mode(ve
         held = client.mission_download()
     assert len(held) == len(items), f"vehicle holds {len(held)} items, MAVProxy loaded {len(items)}"
     for want, got in zip(items, held):
-        assert got["command"] == want["command"], (want, got)
-        assert abs(got["x"] - want["x"]) <= 1 and abs(got["y"] - want["y"]) <= 1, (want, got)
-        assert got["z"] == want["z"], (want, got)
+        assert got.command == want.command, (want, got)
+        assert abs(got.x - want.x) <= 1 and abs(got.y - want.y) <= 1, (want, got)
+        assert got.z == want.z, (want, got)

@@ -6,19 +6,21 @@ and arm."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 
 import pytest
 
+from autopilot.mission.items import MissionItem
 from auv_tools import missions as mf
 from ground_vehicle import REPO, GroundVehicle
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync
+from mavsdk.asyncio.plugins.mission_raw import MissionItem as RawItem, MissionRawAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-FIELDS = list(mf.FIELDS)
+FIELDS = [f.name for f in dataclasses.fields(MissionItem)]
 
 
 @pytest.fixture
@@ -62,10 +64,10 @@ async def fly_with_mavsdk(url: str):
         assert await first(telemetry.subscribe_armed(), 10, "HEARTBEAT") is False
 
         # MAVSDK insists on exactly one item with current = 1 (CURRENT_INVALID otherwise)
-        await mission.upload_mission([MissionItem(**{**{f: item[f] for f in FIELDS}, "current": int(item["seq"] == 0)})
+        await mission.upload_mission([RawItem(**{**{f: getattr(item, f) for f in FIELDS}, "current": int(item.seq == 0)})
                                       for item in items])
         downloaded = await mission.download_mission()
-        back = [{f: getattr(m, f) for f in FIELDS} for m in downloaded]
+        back = [MissionItem(**{f: getattr(m, f) for f in FIELDS}) for m in downloaded]
         diffs = mf.item_differences(items, back)
         assert not diffs, f"MAVSDK downloaded another mission than it uploaded: {diffs}"
 

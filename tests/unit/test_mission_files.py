@@ -7,30 +7,41 @@ import math
 
 import pytest
 
+from autopilot.mission.items import Mission, MissionItem, mavlink2
 from auv_tools import missions as mf
+from auv_tools.missions import plan, toml, waypoints
+from auv_tools.missions.common import numbered, speed_item
+from auv_tools.missions.generators import Anchor, circle, helix, lawnmower
+
+FORMATS = {"plan": plan, "waypoints": waypoints, "toml": toml}
+WAYPOINT, LOITER_TURNS, LOITER_UNLIM = (mavlink2.MAV_CMD_NAV_WAYPOINT, mavlink2.MAV_CMD_NAV_LOITER_TURNS,
+                                        mavlink2.MAV_CMD_NAV_LOITER_UNLIM)
+CHANGE_SPEED, RTL = mavlink2.MAV_CMD_DO_CHANGE_SPEED, mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH
+GLOBAL_INT, LOCAL_NED, NO_POSITION = (mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink2.MAV_FRAME_LOCAL_NED,
+                                      mavlink2.MAV_FRAME_MISSION)
 
 
-def sample_items() -> list[dict]:
+def sample_items() -> Mission:
     """Every command we support, in both position frames, plus a raw command and NaN params."""
-    items = [mf.speed_item(0.8)]
-    items += mf.lawnmower_items(40, 60, 20, 30, mf.Anchor(lat=43.5, lon=-2.0), depth=3.0,
-                                acceptance_radius=2.5)
-    items += mf.circle_items(12.5, 0.7, mf.Anchor(10.25, -7.5), depth=4.0, turns=2)
-    items += mf.circle_items(9, 0.6, mf.Anchor(lat=43.501, lon=-2.001), depth=1.5)
-    items.append(mf.make_item(mf.NAV_RETURN_TO_LAUNCH, mf.FRAME_MISSION))
-    items.append(mf.make_item(183, mf.FRAME_MISSION, (1.0, 1500.0, math.nan, 0.1)))
-    items.append(mf.make_item(mf.NAV_WAYPOINT, mf.FRAME_LOCAL_NED, (0, 3, 0, 45.0), *mf.local_xy(-12.3456, 0.0001),
-                              0.1, autocontinue=0))
-    return mf.renumber(items)
+    items = [speed_item(0.8)]
+    items += lawnmower(40, 60, 20, 30, Anchor(lat=43.5, lon=-2.0), depth=3.0, acceptance_radius=2.5)
+    items += circle(12.5, 0.7, Anchor(10.25, -7.5), depth=4.0, turns=2)
+    items += circle(9, 0.6, Anchor(lat=43.501, lon=-2.001), depth=1.5)
+    items.append(MissionItem(0, NO_POSITION, RTL))
+    items.append(MissionItem(0, NO_POSITION, mavlink2.MAV_CMD_DO_SET_SERVO, param1=1.0, param2=1500.0,
+                             param3=math.nan, param4=0.1))
+    items.append(MissionItem(0, LOCAL_NED, WAYPOINT, autocontinue=0, param2=3, param4=45.0, x=-123456, y=1, z=0.1))
+    return numbered(items)
 
 
 @pytest.mark.parametrize("kind", ["plan", "waypoints", "toml"])
 def test_each_format_round_trips_every_field(kind):
     items = sample_items()
-    text = mf.format_mission(kind, items)
-    back = {"plan": mf.parse_plan, "waypoints": mf.parse_waypoints, "toml": mf.parse_toml}[kind](text, f"x.{kind}")
+    back = FORMATS[kind].loads(mf.format_mission(kind, items), f"x.{kind}")
+    assert isinstance(back, Mission) and all(isinstance(i, MissionItem) for i in back)
     diffs = mf.item_differences(items, back)
     assert not diffs, f"{kind}: writing then reading changed the mission: {diffs}"
+    assert back == items, f"{kind}: the float32 bits changed on the way"
 
 
 def test_write_and_read_by_suffix(tmp_path):
@@ -41,10 +52,62 @@ def test_write_and_read_by_suffix(tmp_path):
         assert not mf.item_differences(items, mf.read_mission(path)), suffix
 
 
+#: what the writer made of sample_items() before the formats moved onto MissionItem
+WAYPOINTS_BEFORE = """QGC WPL 110
+0\t1\t2\t178\t1.0\t0.8\t-1.0\t0.0\t0.0\t0.0\t0.0\t1
+1\t0\t3\t16\t0.0\t2.5\t0.0\tnan\t43.5\t-2.0\t-3.0\t1
+2\t0\t3\t16\t0.0\t2.5\t0.0\tnan\t43.5004668\t-1.9996285\t-3.0\t1
+3\t0\t3\t16\t0.0\t2.5\t0.0\tnan\t43.5003769\t-1.999414\t-3.0\t1
+4\t0\t3\t16\t0.0\t2.5\t0.0\tnan\t43.4999102\t-1.9997855\t-3.0\t1
+5\t0\t3\t16\t0.0\t2.5\t0.0\tnan\t43.4998203\t-1.999571\t-3.0\t1
+6\t0\t3\t16\t0.0\t2.5\t0.0\tnan\t43.5002871\t-1.9991995\t-3.0\t1
+7\t0\t2\t178\t1.0\t0.7\t-1.0\t0.0\t0.0\t0.0\t0.0\t1
+8\t0\t1\t18\t2.0\t0.0\t-12.5\t0.0\t10.25\t-7.5\t4.0\t1
+9\t0\t2\t178\t1.0\t0.6\t-1.0\t0.0\t0.0\t0.0\t0.0\t1
+10\t0\t3\t17\t0.0\t0.0\t-9.0\tnan\t43.501\t-2.001\t-1.5\t1
+11\t0\t2\t20\t0.0\t0.0\t0.0\t0.0\t0.0\t0.0\t0.0\t1
+12\t0\t2\t183\t1.0\t1500.0\tnan\t0.1\t0.0\t0.0\t0.0\t1
+13\t0\t1\t16\t0.0\t3.0\t0.0\t45.0\t-12.3456\t0.0001\t0.1\t0
+"""
+
+
+def test_a_file_written_before_reads_back_and_is_written_again_to_the_letter():
+    back = waypoints.loads(WAYPOINTS_BEFORE)
+    assert waypoints.dumps(back) == WAYPOINTS_BEFORE
+    assert [(i.command, i.x, i.y) for i in back][1:3] == [(WAYPOINT, 435000000, -20000000),
+                                                          (WAYPOINT, 435004668, -19996285)]
+
+
+def test_toml_writes_raw_items_with_their_mavlink_name():
+    text = toml.dumps(sample_items())
+    assert "# MAV_CMD_DO_SET_SERVO (183), exactly as on the wire\ncommand = 183\nframe = 2\n" in text, text
+    assert "params = [1.0, 1500.0, nan, 0.1]" in text
+
+
+@pytest.mark.parametrize("text, words", [
+    ("[[items]]\ncommand = 183\nparams = [1e39, 0, 0, 0]\n", "parameters must be finite or NaN"),
+    ("[[items]]\ncommand = 183\nx = 4294967296\n", "x and y must fit MISSION_ITEM_INT's int32"),
+    ("[[items]]\ncommand = 16\nframe = 5\nz = 1.0\n", "frame 5 (MAV_FRAME_GLOBAL_INT) is not supported for "
+                                                      "MAV_CMD_NAV_WAYPOINT"),
+])
+def test_what_the_wire_cannot_carry_is_refused_with_the_line(text, words):
+    with pytest.raises(mf.MissionFileError) as info:
+        toml.loads(text, "raw.toml")
+    assert info.value.line == 1 and words in str(info.value), str(info.value)
+
+
+def test_describe_lists_an_item_on_one_line():
+    items = sample_items()
+    assert mf.describe(items[0]) == "0: change_speed 0.8 m/s"
+    assert mf.describe(items[2]) == "2: waypoint at 43.5004668, -1.9996285, depth 3.0 m"
+    assert mf.describe(items[8]) == "8: loiter_turns (2.0 turns, radius 12.5 m ccw) at N 10.25 m, E -7.5 m, depth 4.0 m"
+    assert mf.describe(items[12]) == "12: MAV_CMD_DO_SET_SERVO"
+
+
 def test_plan_is_what_qgroundcontrol_writes():
-    plan = json.loads(mf.format_plan(sample_items(), home=(43.5, -2.0, 0.0)))
-    assert plan["fileType"] == "Plan" and plan["version"] == 1
-    mission = plan["mission"]
+    text = json.loads(plan.dumps(sample_items(), home=(43.5, -2.0, 0.0)))
+    assert text["fileType"] == "Plan" and text["version"] == 1
+    mission = text["mission"]
     assert mission["version"] == 2 and mission["firmwareType"] == 0 and mission["vehicleType"] == 12
     assert mission["plannedHomePosition"] == [43.5, -2.0, 0.0]
     first_wp = mission["items"][1]
@@ -58,16 +121,16 @@ def test_qgc_plan_frame_3_is_read_as_frame_6_and_depth_as_minus_altitude():
     text = json.dumps({"fileType": "Plan", "version": 1, "mission": {"version": 2, "items": [
         {"type": "SimpleItem", "command": 16, "frame": 3, "autoContinue": True,
          "params": [0, 0, 0, None, 43.5001, -2.0002, -5]}]}})
-    (item,) = mf.parse_plan(text, "q.plan")
-    assert item["frame"] == mf.FRAME_GLOBAL_RELATIVE_ALT_INT
-    assert (item["x"], item["y"], item["z"]) == (435001000, -20002000, -5.0)
-    assert math.isnan(item["param4"])
+    (item,) = plan.loads(text, "q.plan")
+    assert item.frame == GLOBAL_INT
+    assert (item.x, item.y, item.z) == (435001000, -20002000, -5.0)
+    assert math.isnan(item.param4)
 
 
 def test_waypoints_local_frame_uses_metres_times_1e4():
     text = "QGC WPL 110\n0\t1\t1\t16\t0\t2\t0\t0\t12.5\t-3.25\t4\t1\n"
-    (item,) = mf.parse_waypoints(text)
-    assert (item["x"], item["y"], item["z"]) == (125000, -32500, 4.0)
+    (item,) = waypoints.loads(text)
+    assert (item.frame, item.x, item.y, item.z) == (LOCAL_NED, 125000, -32500, 4.0)
 
 
 def test_toml_format_with_defaults(tmp_path):
@@ -102,14 +165,14 @@ direction = "cw"
 command = "return_to_launch"
 """)
     items = mf.read_mission(path)
-    assert [i["command"] for i in items] == [178, 16, 16, 18, 20]
-    assert [i["seq"] for i in items] == [0, 1, 2, 3, 4]
-    assert items[0]["param2"] == pytest.approx(0.8) and items[0]["param1"] == mf.SPEED_TYPE_GROUND
+    assert [i.command for i in items] == [CHANGE_SPEED, WAYPOINT, WAYPOINT, LOITER_TURNS, RTL]
+    assert [i.seq for i in items] == [0, 1, 2, 3, 4]
+    assert items[0].param2 == pytest.approx(0.8) and items[0].param1 == mavlink2.SPEED_TYPE_GROUNDSPEED
     wp = items[1]
-    assert (wp["frame"], wp["x"], wp["y"], wp["z"], wp["param2"]) == (mf.FRAME_LOCAL_NED, 300000, 0, 2.0, 3.0)
-    assert (items[2]["frame"], items[2]["z"]) == (mf.FRAME_GLOBAL_RELATIVE_ALT_INT, -4.0)
+    assert (wp.frame, wp.x, wp.y, wp.z, wp.param2) == (LOCAL_NED, 300000, 0, 2.0, 3.0)
+    assert (items[2].frame, items[2].x, items[2].z) == (GLOBAL_INT, 435003000, -4.0)
     loiter = items[3]
-    assert (loiter["param1"], loiter["param3"], loiter["z"]) == (1.5, 10.0, 2.0), "cw = positive radius"
+    assert (loiter.param1, loiter.param3, loiter.z) == (1.5, 10.0, 2.0), "cw = positive radius"
 
 
 @pytest.mark.parametrize("text, line, words", [
@@ -126,7 +189,7 @@ command = "return_to_launch"
 ])
 def test_bad_toml_names_the_line(text, line, words):
     with pytest.raises(mf.MissionFileError) as info:
-        mf.parse_toml(text, "bad.toml")
+        toml.loads(text, "bad.toml")
     assert info.value.line == line, f"wanted line {line}, got {info.value}"
     assert str(info.value).startswith(f"bad.toml:{line}: ") and words in str(info.value), str(info.value)
 
@@ -134,7 +197,7 @@ def test_bad_toml_names_the_line(text, line, words):
 def test_trajectory_mission_toml_is_recognised():
     text = '[mission]\nname = "paper_circle"\nkind = "circle"\nradius = 20.0\n'
     with pytest.raises(mf.MissionFileError, match="trajectory mission for `auv-autopilot --mission`"):
-        mf.parse_toml(text, "paper_circle.toml")
+        toml.loads(text, "paper_circle.toml")
 
 
 @pytest.mark.parametrize("text, line, words", [
@@ -149,7 +212,7 @@ def test_trajectory_mission_toml_is_recognised():
 ])
 def test_bad_waypoints_name_the_line(text, line, words):
     with pytest.raises(mf.MissionFileError) as info:
-        mf.parse_waypoints(text, "bad.waypoints")
+        waypoints.loads(text, "bad.waypoints")
     assert info.value.line == line and words in str(info.value), f"wanted line {line} '{words}', got {info.value}"
 
 
@@ -172,7 +235,7 @@ def test_plan_complex_item_is_rejected_with_its_line_and_kind():
 }
 """
     with pytest.raises(mf.MissionFileError) as info:
-        mf.parse_plan(text, "survey.plan")
+        plan.loads(text, "survey.plan")
     message = str(info.value)
     assert info.value.line == 9, message
     assert "mission item 2 is a ComplexItem (survey)" in message and "only SimpleItem" in message, message
@@ -190,7 +253,7 @@ def test_plan_complex_item_is_rejected_with_its_line_and_kind():
 ])
 def test_bad_plans_name_the_line(text, line, words):
     with pytest.raises(mf.MissionFileError) as info:
-        mf.parse_plan(text, "bad.plan")
+        plan.loads(text, "bad.plan")
     assert info.value.line == line and words in str(info.value), f"wanted line {line} '{words}', got {info.value}"
 
 
@@ -202,67 +265,69 @@ def test_unknown_suffix_and_missing_file(tmp_path):
 
 
 def test_circle_generator():
-    items = mf.circle_items(20, 0.8, mf.Anchor(5, 6), depth=3, turns=2)
-    speed, loiter = items
-    assert (speed["command"], speed["param2"]) == (mf.DO_CHANGE_SPEED, pytest.approx(0.8))
-    assert loiter["command"] == mf.NAV_LOITER_TURNS and loiter["frame"] == mf.FRAME_LOCAL_NED
-    assert (loiter["param1"], loiter["param3"]) == (2.0, -20.0), "counter-clockwise by default: negative radius"
-    assert (loiter["x"], loiter["y"], loiter["z"]) == (50000, 60000, 3.0)
-    (_, unlimited) = mf.circle_items(20, 0.8, mf.Anchor(lat=43.5, lon=-2.0), depth=3, clockwise=True)
-    assert unlimited["command"] == mf.NAV_LOITER_UNLIM and unlimited["param3"] == 20.0
-    assert (unlimited["frame"], unlimited["x"], unlimited["z"]) == (mf.FRAME_GLOBAL_RELATIVE_ALT_INT, 435000000, -3.0)
+    speed, loiter = circle(20, 0.8, Anchor(5, 6), depth=3, turns=2)
+    assert (speed.command, speed.param2) == (CHANGE_SPEED, pytest.approx(0.8))
+    assert loiter.command == LOITER_TURNS and loiter.frame == LOCAL_NED
+    assert (loiter.param1, loiter.param3) == (2.0, -20.0), "counter-clockwise by default: negative radius"
+    assert (loiter.x, loiter.y, loiter.z) == (50000, 60000, 3.0)
+    (_, unlimited) = circle(20, 0.8, Anchor(lat=43.5, lon=-2.0), depth=3, clockwise=True)
+    assert unlimited.command == LOITER_UNLIM and unlimited.param3 == 20.0
+    assert (unlimited.frame, unlimited.x, unlimited.z) == (GLOBAL_INT, 435000000, -3.0)
 
 
 def test_helix_generator_changes_depth_by_turns_times_the_step():
-    speed, entry, loiter = mf.helix_items(10, 0.8, 3, 1.5, mf.Anchor(0, 0), depth=2.0)
-    assert entry["command"] == mf.NAV_WAYPOINT and entry["z"] == 2.0
-    assert entry["x"] == round(50.0 * mf.LOCAL_SCALE), "entry 2R + 30 m north of the centre by default"
-    assert loiter["command"] == mf.NAV_LOITER_TURNS and loiter["param1"] == 3.0
-    assert loiter["z"] == pytest.approx(2.0 + 3 * 1.5)
+    speed, entry, loiter = helix(10, 0.8, 3, 1.5, Anchor(0, 0), depth=2.0)
+    assert entry.command == WAYPOINT and entry.z == 2.0
+    assert entry.x == 500000, "entry 2R + 30 m north of the centre by default"
+    assert loiter.command == LOITER_TURNS and loiter.param1 == 3.0
+    assert loiter.z == pytest.approx(2.0 + 3 * 1.5)
     with pytest.raises(ValueError, match="whole number"):
-        mf.helix_items(10, 0.8, 0, 1.0, mf.Anchor())
+        helix(10, 0.8, 0, 1.0, Anchor())
 
 
 @pytest.mark.parametrize("heading", [0.0, 30.0, 90.0, 200.0])
 def test_lawnmower_legs_are_parallel_and_spaced(heading):
-    items = mf.lawnmower_items(60, 100, 20, heading, mf.Anchor(10, 20), depth=5)
-    points = [(i["x"] / mf.LOCAL_SCALE - 10, i["y"] / mf.LOCAL_SCALE - 20) for i in items]
+    items = lawnmower(60, 100, 20, heading, Anchor(10, 20), depth=5)
+    points = [(i.x / 1e4 - 10, i.y / 1e4 - 20) for i in items]
     assert len(points) == 8, f"60 m / 20 m spacing gives 4 legs of 2 ends, got {len(points)}"
     h = math.radians(heading)
     along = [p[0] * math.cos(h) + p[1] * math.sin(h) for p in points]
     across = [-p[0] * math.sin(h) + p[1] * math.cos(h) for p in points]
     assert along == pytest.approx([0, 100, 100, 0, 0, 100, 100, 0], abs=1e-3)
     assert across == pytest.approx([0, 0, 20, 20, 40, 40, 60, 60], abs=1e-3), "legs step to starboard"
-    assert all(i["z"] == 5.0 and i["command"] == mf.NAV_WAYPOINT for i in items)
+    assert all(i.z == 5.0 and i.command == WAYPOINT for i in items)
 
 
 def test_lawnmower_in_lat_lon_is_metric_near_the_anchor():
-    items = mf.lawnmower_items(20, 100, 20, 0.0, mf.Anchor(lat=43.5, lon=-2.0), speed=0.8)
-    assert items[0]["command"] == mf.DO_CHANGE_SPEED
+    items = lawnmower(20, 100, 20, 0.0, Anchor(lat=43.5, lon=-2.0), speed=0.8)
+    assert items[0].command == CHANGE_SPEED
     end_of_first_leg, start_of_second = items[2], items[3]
-    dlat = (end_of_first_leg["x"] - 435000000) / 1e7
-    dlon = (start_of_second["y"] - (-20000000)) / 1e7
-    assert math.radians(dlat) * mf.EARTH_RADIUS == pytest.approx(100.0, abs=0.02)
-    assert math.radians(dlon) * mf.EARTH_RADIUS * math.cos(math.radians(43.5)) == pytest.approx(20.0, abs=0.02)
+    dlat = (end_of_first_leg.x - 435000000) / 1e7
+    dlon = (start_of_second.y - (-20000000)) / 1e7
+    radius = 6378137.0
+    assert math.radians(dlat) * radius == pytest.approx(100.0, abs=0.02)
+    assert math.radians(dlon) * radius * math.cos(math.radians(43.5)) == pytest.approx(20.0, abs=0.02)
 
 
 def test_generator_arguments_are_checked():
     with pytest.raises(ValueError, match="--radius must be a positive number"):
-        mf.circle_items(0, 1.0, mf.Anchor())
+        circle(0, 1.0, Anchor())
     with pytest.raises(ValueError, match="wider than --width"):
-        mf.lawnmower_items(10, 50, 20, 0, mf.Anchor())
+        lawnmower(10, 50, 20, 0, Anchor())
     with pytest.raises(ValueError, match="both --lat and --lon"):
-        mf.Anchor(lat=1.0)
+        Anchor(lat=1.0)
 
 
-def test_item_differences_names_the_field():
+def test_item_differences_names_every_field():
     a = sample_items()
-    b = [dict(i) for i in a]
-    b[2]["z"] = 7.0
-    b[3]["current"] = 1                          # the vehicle's current item: not a difference
+    b = list(a)
+    b[2] = b[2].with_(z=7.0, param2=1.0)
+    b[3] = b[3].with_(current=1)                 # the vehicle's current item: not a difference
     diffs = mf.item_differences(a, b)
-    assert len(diffs) == 1 and diffs[0].startswith("item 2: z"), diffs
+    assert [d.split(" ")[2] for d in diffs] == ["param2", "z"], diffs
+    assert diffs[1] == "item 2: z -3.0 expected, 7.0 found", diffs
     assert mf.item_differences(a, a[:-1])[0] == f"{len(a)} items expected, {len(a) - 1} found"
+    assert not mf.item_differences(a, Mission.of(a)), "NaN params equal NaN"
 
 
 def test_cli_bad_file_and_arguments_exit_2_before_any_connection(tmp_path, capsys):
@@ -276,6 +341,6 @@ def test_cli_bad_file_and_arguments_exit_2_before_any_connection(tmp_path, capsy
     assert "unknown mission file type '.kml'" in capsys.readouterr().err
     out = tmp_path / "c.waypoints"
     assert main(["mission", "circle", "--radius", "10", "--speed", "0.5", "-o", str(out)]) == 0
-    assert [i["command"] for i in mf.read_mission(out)] == [mf.DO_CHANGE_SPEED, mf.NAV_LOITER_UNLIM]
+    assert [i.command for i in mf.read_mission(out)] == [CHANGE_SPEED, LOITER_UNLIM]
     assert main(["mission", "lawnmower", "--width", "10", "--height", "50", "--spacing", "20"]) == 2
     assert "wider than --width" in capsys.readouterr().err
