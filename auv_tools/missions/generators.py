@@ -1,6 +1,8 @@
 """Standard missions from a few numbers, for `auv mission circle|helix|lawnmower`.
 
-Each starts or centres on an `Anchor`: a local NED point, or a latitude/longitude. Argument
+Each starts or centres on an `Anchor`: a local NED point, or a latitude/longitude from which
+offsets in metres become degrees on WGS-84 (pymap3d, through the vehicle's own
+`GeodeticOrigin`), so the vehicle, converting back, finds the metres it was given. Argument
 errors are ValueErrors whose sentence names the command-line option.
 """
 
@@ -9,16 +11,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from autopilot.mission.items import LATLON_SCALE, LOCAL_SCALE, Mission, MissionItem, mavlink2
-from auv_tools.missions.common import LOCAL_FRAME, WIRE_GLOBAL_FRAME, make_item, numbered, speed_item
-
-EARTH_RADIUS = 6378137.0             # m, WGS-84 equatorial radius, for generator offsets only
+from autopilot.mission.items import GeodeticOrigin, Mission, MissionItem, mavlink2, waypoint_item
+from auv_tools.missions.common import numbered, speed_item
 
 
 @dataclass(frozen=True)
 class Anchor:
-    """Where a generated pattern sits: a local NED point, or a lat/lon (offsets are turned into
-    degrees on a sphere of radius EARTH_RADIUS)."""
+    """Where a generated pattern sits: a local NED point, or a lat/lon at the sea surface."""
 
     north: float = 0.0
     east: float = 0.0
@@ -33,13 +32,10 @@ class Anchor:
 
     def item(self, command: int, dn: float, de: float, depth: float, params) -> MissionItem:
         """A position item `dn` m north and `de` m east of the anchor, at `depth` m."""
+        p1, p2, p3, p4 = params
         if self.lat is None:
-            return make_item(command, LOCAL_FRAME, params, round((self.north + dn) * LOCAL_SCALE),
-                             round((self.east + de) * LOCAL_SCALE), depth)
-        lat = self.lat + math.degrees(dn / EARTH_RADIUS)
-        lon = self.lon + math.degrees(de / (EARTH_RADIUS * math.cos(math.radians(self.lat))))
-        return make_item(command, WIRE_GLOBAL_FRAME, params, round(lat * LATLON_SCALE), round(lon * LATLON_SCALE),
-                         -depth)
+            return waypoint_item(0, (self.north + dn, self.east + de, depth), None, command, p1, p2, p3, p4)
+        return waypoint_item(0, (dn, de, depth), GeodeticOrigin(self.lat, self.lon), command, p1, p2, p3, p4)
 
 
 def _positive(name: str, value: float) -> float:

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from autopilot.mission.items import Mission, MissionItem, mavlink2
+from autopilot.mission.items import GeodeticOrigin, Mission, MissionItem, mavlink2
 from auv_tools import missions as mf
 from auv_tools.missions import plan, toml, waypoints
 from auv_tools.missions.common import numbered, speed_item
@@ -99,7 +99,7 @@ def test_what_the_wire_cannot_carry_is_refused_with_the_line(text, words):
 def test_describe_lists_an_item_on_one_line():
     items = sample_items()
     assert mf.describe(items[0]) == "0: change_speed 0.8 m/s"
-    assert mf.describe(items[2]) == "2: waypoint at 43.5004668, -1.9996285, depth 3.0 m"
+    assert mf.describe(items[2]) == "2: waypoint at 43.5004677, -1.9996291, depth 3.0 m"
     assert mf.describe(items[8]) == "8: loiter_turns (2.0 turns, radius 12.5 m ccw) at N 10.25 m, E -7.5 m, depth 4.0 m"
     assert mf.describe(items[12]) == "12: MAV_CMD_DO_SET_SERVO"
 
@@ -298,15 +298,21 @@ def test_lawnmower_legs_are_parallel_and_spaced(heading):
     assert all(i.z == 5.0 and i.command == WAYPOINT for i in items)
 
 
-def test_lawnmower_in_lat_lon_is_metric_near_the_anchor():
-    items = lawnmower(20, 100, 20, 0.0, Anchor(lat=43.5, lon=-2.0), speed=0.8)
+@pytest.mark.parametrize("lat, lon", [(43.5, -2.0), (0.0, 120.0), (-62.0, -58.5), (78.2, 15.6)])
+@pytest.mark.parametrize("heading", [0.0, 75.0, 210.0])
+def test_lawnmower_in_lat_lon_lands_on_its_metres_when_the_vehicle_converts_back(lat, lon, heading):
+    """The vehicle turns lat/lon into NED with WGS-84 (GeodeticOrigin.to_ned): it must find the
+    planned offsets, to the 1e-7° rounding of MISSION_ITEM_INT (< 0.8 cm)."""
+    items = lawnmower(200, 300, 50, heading, Anchor(lat=lat, lon=lon), depth=4.0, speed=0.8)
     assert items[0].command == CHANGE_SPEED
-    end_of_first_leg, start_of_second = items[2], items[3]
-    dlat = (end_of_first_leg.x - 435000000) / 1e7
-    dlon = (start_of_second.y - (-20000000)) / 1e7
-    radius = 6378137.0
-    assert math.radians(dlat) * radius == pytest.approx(100.0, abs=0.02)
-    assert math.radians(dlon) * radius * math.cos(math.radians(43.5)) == pytest.approx(20.0, abs=0.02)
+    origin = GeodeticOrigin(lat, lon)
+    got = [origin.to_ned(i.x / 1e7, i.y / 1e7, -i.z) for i in items[1:]]
+    h = math.radians(heading)
+    legs = [(0.0, 0.0), (300.0, 0.0), (300.0, 50.0), (0.0, 50.0), (0.0, 100.0), (300.0, 100.0)]
+    wanted = [(a * math.cos(h) - c * math.sin(h), a * math.sin(h) + c * math.cos(h)) for a, c in legs]
+    for (n, e, depth), (wn, we) in zip(got, wanted):
+        assert math.hypot(n - wn, e - we) < 0.008, f"at {lat}°, {lon}°: ({n:.3f}, {e:.3f}) for ({wn:.3f}, {we:.3f})"
+        assert depth == 4.0
 
 
 def test_generator_arguments_are_checked():
