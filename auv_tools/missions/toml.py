@@ -165,8 +165,9 @@ def loads(text: str, source: str = "<toml>") -> Mission:
                                f"expected {', '.join(sorted(MISSION_KEYS))}")
     defaults = {k: mission[k] for k in ("depth", "acceptance_radius") if k in mission}
     items = []
-    if "speed" in mission:
-        items.append(speed_item(_Table({"speed": mission["speed"]}, source, None, 0, {}).number("speed", positive=True)))
+    if "speed" in mission:                    # a DO_CHANGE_SPEED first
+        speed = _Table({"speed": mission["speed"]}, source, None, 0, {}).number("speed", positive=True)
+        items.append(speed_item(speed))
     if not isinstance(data["items"], list) or not data["items"]:
         raise MissionFileError(source, None, "[[items]] must hold at least one item")
     for index, raw in enumerate(data["items"]):
