@@ -21,7 +21,8 @@ class ConfigError(ValueError):
 
 
 def _key_line(text: str, table: str, key: str) -> int | None:
-    """Line number (1-based) of `key = ...` inside `[table]`, found by scanning the text."""
+    """Line number (1-based) of `key = ...` inside `[table]`, or of the `[table]` header itself
+    when `key` is empty, found by scanning the text."""
     current = ""
     header = re.compile(r"^\s*\[+\s*([^\]]+?)\s*\]+")
     assign = re.compile(r"^\s*([A-Za-z0-9_\-\"']+)\s*=")
@@ -29,6 +30,8 @@ def _key_line(text: str, table: str, key: str) -> int | None:
         m = header.match(line)
         if m:
             current = m.group(1)
+            if current == (f"{table}.{key}" if table and key else table or key):
+                return number       # the table itself, or a subtable named `key`
             continue
         m = assign.match(line)
         if m and current == table and m.group(1).strip("\"'") == key:
@@ -64,16 +67,36 @@ class Table:
         return cls(data, source, "")
 
     # -- error reporting ---------------------------------------------------------------
+    @property
+    def path(self) -> str:
+        """Dotted path of this table in its file ("" for the root, "gcs.rates" for [gcs.rates])."""
+        return self._path
+
+    @property
+    def source(self) -> str:
+        return self._source
+
+    def keys(self) -> list[str]:
+        return list(self._data)
+
     def _name(self, key: str) -> str:
+        if not key:
+            return f"[{self._path}]"
         return f"{self._path}.{key}" if self._path else key
 
     def error(self, key: str, message: str) -> ConfigError:
+        """A ConfigError naming file, line and key (key "" names this table at its header)."""
         line = _key_line(self._text, self._path, key) if self._text else None
         where = f"{self._source}:{line}" if line else self._source
         return ConfigError(f"{where}: {self._name(key)} {message}")
 
     def has(self, key: str) -> bool:
         return key in self._data
+
+    def raw(self, key: str, default: Any = None) -> Any:
+        """The value of `key` as TOML gave it, marked as read; REQUIRED as default makes a
+        missing key an error (for loaders that check types themselves, autopilot.config.schema)."""
+        return self._raw(key, default)
 
     def _raw(self, key: str, default: Any) -> Any:
         self._used.add(key)
@@ -163,3 +186,5 @@ class Table:
 
 
 _REQUIRED = object()
+REQUIRED = _REQUIRED
+"""Default meaning "this key must be present" (Table.raw)."""

@@ -1,18 +1,33 @@
-"""The autopilot's typed, validated configuration (config/autopilot.toml).
+"""The autopilot's typed, validated configuration (config/autopilot.toml, docs/config.md).
 
-An invalid value fails at start with the file, line and key named (autopilot.config_io).
+Every key is declared once in autopilot.config.schema. Loading reads the file through those
+declarations into a flat dict of validated values, then `build_config` turns the values into
+the typed AutopilotConfig and applies the rules that tie several keys together. A ground
+station's PARAM_SET goes the same way (`AutopilotConfig.with_values`), so a value the loader
+would refuse is refused over MAVLink too. An invalid value fails with the file, line and key
+named (autopilot.config_io).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Mapping
 
+import numpy as np
+
+from autopilot.config.schema import (AUTOPILOT_SECTIONS, CONFIG_PROFILE_DEFAULT, CONTROLLER_SECTIONS,
+                                     GCS_LOSS_ACTIONS, PARAM, PROFILES, SECTION, STREAMS, VECTOR, Tables, check_value,
+                                     read_values)
 from autopilot.config_io import ConfigError, Table
-from autopilot.guidance.envelope import END_ACTIONS, Envelope
 from autopilot.control.join import JoinParams
 from autopilot.control.params import (DERIVATIVE_MODES, ControlModel, ControllerParams, DerivativeOptions,
                                       InnerGains, IntegratorParams, Limits, OuterGains)
+from autopilot.guidance.envelope import Envelope
+
+__all__ = ["AutopilotConfig", "ConfigError", "CONFIG_DIR", "CONFIG_PROFILE_DEFAULT", "DEFAULT_AUTOPILOT",
+           "Failsafes", "GCS_LOSS_ACTIONS", "GcsConfig", "Geodetic", "PROFILES", "Rates", "RuleError", "STREAMS",
+           "build_config", "controller_params", "load_autopilot_config"]
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 DEFAULT_AUTOPILOT = CONFIG_DIR / "autopilot.toml"
@@ -34,13 +49,6 @@ class Failsafes:
     link_timeout: float          # s wall clock: no frame at all → link lost
 
 
-# -- ground segment (docs/gcs.md) ---------------------------------------------------------
-STREAMS = ("sys_status", "attitude", "attitude_quaternion", "local_position_ned", "global_position_int",
-           "gps_global_origin", "home_position", "position_target_local_ned", "actuator_output_status",
-           "named_value_float", "mission_current", "extended_sys_state")
-GCS_LOSS_ACTIONS = ("continue", "loiter", "surface")
-
-
 @dataclass(frozen=True)
 class Geodetic:
     """WGS-84 origin of the local NED frame: GLOBAL_POSITION_INT = origin + ξ, altitude = −depth."""
@@ -57,8 +65,14 @@ class GcsConfig:
     rates: dict[str, float]           # Hz per stream of STREAMS (0: off until requested)
 
 
-DEFAULT_GEODETIC = Geodetic(0.0, 0.0, 0.0)
-DEFAULT_GCS = GcsConfig(5.0, "continue", {name: 1.0 for name in STREAMS})
+def _default(key: str) -> Any:
+    return PARAM[key].default
+
+
+DEFAULT_GEODETIC = Geodetic(_default("geodetic.origin_lat_deg"), _default("geodetic.origin_lon_deg"),
+                            _default("geodetic.origin_alt_m"))
+DEFAULT_GCS = GcsConfig(_default("gcs.heartbeat_timeout"), _default("gcs.loss_action"),
+                        {name: _default(f"gcs.rates.{name}") for name in STREAMS})
 
 
 @dataclass(frozen=True)
@@ -71,145 +85,99 @@ class AutopilotConfig:
     gcs: GcsConfig = DEFAULT_GCS
     mission: Envelope = Envelope()    # [mission]: depth/speed/turn envelope, end action (autopilot.mission)
     profile: str = "paper"            # [controller] profile: the controller flown (autopilot.config.profiles)
+    values: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    """The validated values this config was built from, by key path (autopilot.config.schema);
+    empty for a config built by hand. Read-only: change values with `with_values`."""
+
+    def with_values(self, changes: Mapping[str, Any]) -> "AutopilotConfig":
+        """A new config with `changes` (key path → value) over this one's values, checked like a
+        file's: each value by its declaration, then the cross-field rules (RuleError)."""
+        if not self.values:
+            raise ConfigError(f"{self.source}: this configuration was not built from declared values")
+        checked = {key: check_value(key, value) for key, value in changes.items()}
+        return build_config({**self.values, **checked}, self.source)
 
 
-def _geodetic(t: Table) -> Geodetic:
-    g = Geodetic(lat_deg=t.number("origin_lat_deg", 0.0, min=-90.0, max=90.0),
-                 lon_deg=t.number("origin_lon_deg", 0.0, min=-180.0, max=180.0),
-                 alt_m=t.number("origin_alt_m", 0.0, min=-500.0, max=9000.0))
-    t.finish()
-    return g
+class RuleError(ConfigError):
+    """A rule that ties several keys together is broken; `key` is the one to change."""
+
+    def __init__(self, key: str, message: str):
+        super().__init__(f"{key} {message}")
+        self.key, self.message = key, message
 
 
-def _gcs(t: Table) -> GcsConfig:
-    rt = t.table("rates", required=False)
-    rates = {name: rt.number(name, DEFAULT_GCS.rates[name], min=0.0, max=50.0) for name in STREAMS}
-    rt.finish()
-    g = GcsConfig(heartbeat_timeout=t.number("heartbeat_timeout", 5.0, min=0.5, max=600.0),
-                  loss_action=t.string("loss_action", "continue", choices=GCS_LOSS_ACTIONS),
-                  rates=rates)
-    t.finish()
-    return g
-# -- end ground segment -------------------------------------------------------------------
+# -- values → typed objects (with the cross-field rules) ----------------------------------------
+def _fields(v: Mapping[str, Any], path: str) -> dict[str, Any]:
+    """The values of section `path` by name, vectors as arrays (the typed objects' field names)."""
+    return {p.name: np.array(v[p.key]) if p.kind == VECTOR else v[p.key] for p in SECTION[path].params}
 
 
-def envelope_from_table(t) -> Envelope:
-    """An Envelope from a config Table (e.g. `[mission]` of autopilot.toml); unknown keys fail."""
-    d = Envelope()
-    kw = {}
-    for name in ("min_depth_m", "max_depth_m", "max_range_m", "min_turn_radius_m", "min_speed",
-                 "max_speed", "cruise_speed", "max_climb_angle_deg", "acceptance_radius_m",
-                 "transition_length_m", "depth_blend_m", "speed_change_accel"):
-        kw[name] = t.number(name, getattr(d, name))
-    kw["end_action"] = t.string("end_action", d.end_action, choices=END_ACTIONS)
-    kw["max_items"] = int(t.number("max_items", d.max_items))
-    t.finish()
-    try:
-        return Envelope(**kw)
-    except ValueError as exc:
-        raise t.error("", str(exc)) from None
-
-
-def _model(t: Table) -> ControlModel:
-    m = t.number("mass", positive=True)
-    ma = t.vector("added_mass", nonneg=True)
+def _model(v: Mapping[str, Any]) -> ControlModel:
+    f = _fields(v, "model")
+    m, ma = f["mass"], f["added_mass"]
     if abs(ma[1] - ma[2]) > 1e-9:
-        raise t.error("added_mass", "must be axisymmetric (second and third entries equal)")
-    k_dl = t.vector("K_dl", 2, nonneg=True)
-    k_dq = t.vector("K_dq", 2, nonneg=True)
-    model = ControlModel(m=m, m1=m + ma[0], m2=m + ma[1], k_dl1=k_dl[0], k_dl2=k_dl[1],
-                         k_dq1=k_dq[0], k_dq2=k_dq[1], beta_gb=t.number("beta_gb", 0.0),
-                         J=t.vector("inertia", positive=True), r_G=t.vector("r_G", default=[0.0] * 3),
-                         g=t.number("g", 9.81, positive=True))
+        raise RuleError("model.added_mass", "must be axisymmetric (second and third entries equal)")
+    model = ControlModel(m=m, m1=m + ma[0], m2=m + ma[1], k_dl1=f["K_dl"][0], k_dl2=f["K_dl"][1],
+                         k_dq1=f["K_dq"][0], k_dq2=f["K_dq"][1], beta_gb=f["beta_gb"],
+                         J=f["inertia"], r_G=f["r_G"], g=f["g"])
     if not model.m1 < model.m2:
-        raise t.error("added_mass", "must describe a slender body (m̂_a1 < m̂_a2, so m12 < 0)")
+        raise RuleError("model.added_mass", "must describe a slender body (m̂_a1 < m̂_a2, so m12 < 0)")
     return model
 
 
-def _gains(t: Table) -> OuterGains:
-    return OuterGains(k_p1=t.number("k_p1", positive=True), k_p2=t.number("k_p2", positive=True),
-                      K_xi=t.vector("K_xi", positive=True), K_I=t.vector("K_I", nonneg=True),
-                      eta=t.number("eta", positive=True), k_u=t.number("k_u", positive=True),
-                      epsilon=t.number("epsilon", positive=True),
-                      k_lambda=t.number("k_lambda", 1.0, nonneg=True),
-                      sigma_forward=t.boolean("sigma_forward", False),
-                      omega_max=t.number("omega_max", 0.0, nonneg=True))
+def controller_params(v: Mapping[str, Any]) -> ControllerParams:
+    """ControllerParams from the values of the controller sections ([model] … [join])."""
+    deriv = v["derivatives.f_p_dot"]
+    return ControllerParams(
+        model=_model(v), gains=OuterGains(**_fields(v, "gains")),
+        integrator=IntegratorParams(**_fields(v, "integrator")), inner=InnerGains(**_fields(v, "inner")),
+        limits=Limits(**_fields(v, "limits")),
+        derivatives=DerivativeOptions(f_p_dot=DERIVATIVE_MODES.index(deriv), tau=v["derivatives.filter_tau"]),
+        join=JoinParams(**_fields(v, "join")), law=v["controller.law"], use_integral=v["controller.integral"])
 
 
-def _integrator(t: Table) -> IntegratorParams:
-    return IntegratorParams(I_ddot_max=t.number("I_ddot_max", positive=True),
-                            delta_I=t.number("delta_I", positive=True),
-                            k_pI=t.number("k_pI", positive=True), k_vI=t.number("k_vI", positive=True))
+def build_config(v: Mapping[str, Any], source: str) -> AutopilotConfig:
+    """The typed configuration of validated values `v` (every key of the autopilot sections);
+    RuleError when a cross-field rule is broken."""
+    rates = Rates(**_fields(v, "rates"))
+    ratio = rates.inner_hz / rates.control_hz
+    if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
+        raise RuleError("rates.inner_hz", f"must be an integer multiple of control_hz ({rates.control_hz:g})")
+    failsafes = Failsafes(**_fields(v, "failsafe"))
+    if failsafes.stale_state_timeout < 2.0 / rates.control_hz:
+        raise RuleError("failsafe.stale_state_timeout",
+                        f"must cover at least two control periods ({2.0 / rates.control_hz:g} s)")
+    try:
+        mission = Envelope(**_fields(v, "mission"))
+    except ValueError as exc:
+        raise RuleError("mission", str(exc)) from None
+    geodetic = Geodetic(lat_deg=v["geodetic.origin_lat_deg"], lon_deg=v["geodetic.origin_lon_deg"],
+                        alt_m=v["geodetic.origin_alt_m"])
+    gcs = GcsConfig(heartbeat_timeout=v["gcs.heartbeat_timeout"], loss_action=v["gcs.loss_action"],
+                    rates=_fields(v, "gcs.rates"))
+    return AutopilotConfig(controller=controller_params(v), rates=rates, failsafes=failsafes, source=source,
+                           geodetic=geodetic, gcs=gcs, mission=mission, profile=v["controller.profile"],
+                           values=dict(v))
 
 
-def _inner(t: Table) -> InnerGains:
-    return InnerGains(K1=t.vector("K1", positive=True), K2=t.vector("K2", nonneg=True),
-                      anti_windup=t.boolean("anti_windup", True))
-
-
-def _limits(t: Table) -> Limits:
-    return Limits(thrust_max=t.number("thrust_max", positive=True),
-                  torque_max=t.vector("torque_max", positive=True))
-
-
-def _join(t: Table) -> JoinParams:
-    return JoinParams(enabled=t.boolean("enabled", False), speed=t.number("speed", 1.0, positive=True),
-                      ramp=t.number("ramp", 5.0, positive=True), tau=t.number("tau", 3.0, positive=True),
-                      lead=t.number("lead", 0.5, nonneg=True))
-
-
-def _derivatives(t: Table) -> DerivativeOptions:
-    mode = t.string("f_p_dot", "model", choices=DERIVATIVE_MODES)
-    return DerivativeOptions(f_p_dot=DERIVATIVE_MODES.index(mode),
-                             tau=t.number("filter_tau", 0.1, positive=True))
-
-
-PROFILES = ("paper", "tuned", "simple", "baseline")
-"""Controller profiles ([controller] profile; autopilot.config.profiles.PROFILE_NAMES)."""
-CONFIG_PROFILE_DEFAULT = "tuned"
-"""[controller] profile when the key is absent: the most accurate profile, proven robust
-(docs/controller.md, "Comparison of profiles")."""
-
-
-def controller_from_table(root: Table) -> ControllerParams:
-    """ControllerParams from the tables of an autopilot.toml (or a profile with the same keys)."""
-    sections = {name: root.table(name) for name in
-                ("model", "controller", "gains", "integrator", "inner", "derivatives", "limits")}
-    sections["join"] = root.table("join", required=False)
-    ctl = sections["controller"]
-    params = ControllerParams(
-        model=_model(sections["model"]), gains=_gains(sections["gains"]),
-        integrator=_integrator(sections["integrator"]), inner=_inner(sections["inner"]),
-        limits=_limits(sections["limits"]), derivatives=_derivatives(sections["derivatives"]),
-        join=_join(sections["join"]),
-        law=ctl.string("law", "proposed", choices=("proposed", "simple")),
-        use_integral=ctl.boolean("integral", True))
-    ctl.string("profile", CONFIG_PROFILE_DEFAULT, choices=PROFILES)   # read by load_autopilot_config
-    for t in sections.values():
-        t.finish()
-    return params
+# -- files -----------------------------------------------------------------------------------------
+def read_config_values(file: str | Path) -> tuple[dict[str, Any], Tables]:
+    """The validated values of an autopilot TOML (unknown keys refused) and its tables (for
+    locating a later error)."""
+    tables = Tables(Table.load(file))
+    values = read_values(tables, AUTOPILOT_SECTIONS)
+    tables.finish()
+    return values, tables
 
 
 def load_autopilot_config(file: str | Path = DEFAULT_AUTOPILOT) -> AutopilotConfig:
-    root = Table.load(file)
-    profile = root.table("controller").string("profile", CONFIG_PROFILE_DEFAULT, choices=PROFILES)
-    controller = controller_from_table(root)
-    rt = root.table("rates")
-    rates = Rates(control_hz=rt.number("control_hz", 100.0, min=1.0, max=2000.0),
-                  inner_hz=rt.number("inner_hz", 100.0, min=1.0, max=2000.0))
-    ratio = rates.inner_hz / rates.control_hz
-    if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
-        raise rt.error("inner_hz", f"must be an integer multiple of control_hz ({rates.control_hz:g})")
-    rt.finish()
-    fs = root.table("failsafe")
-    failsafes = Failsafes(stale_state_timeout=fs.number("stale_state_timeout", 0.25, min=0.01, max=10.0),
-                          link_timeout=fs.number("link_timeout", 1.0, min=0.05, max=60.0))
-    if failsafes.stale_state_timeout < 2.0 / rates.control_hz:
-        raise fs.error("stale_state_timeout", f"must cover at least two control periods ({2.0 / rates.control_hz:g} s)")
-    fs.finish()
-    geodetic = _geodetic(root.table("geodetic", required=False))
-    gcs = _gcs(root.table("gcs", required=False))
-    mission = envelope_from_table(root.table("mission", required=False))
-    root.finish()
-    return AutopilotConfig(controller=controller, rates=rates, failsafes=failsafes, source=str(file),
-                           geodetic=geodetic, gcs=gcs, mission=mission, profile=profile)
+    values, tables = read_config_values(file)
+    try:
+        return build_config(values, str(file))
+    except RuleError as exc:
+        raise tables.error_at(exc.key, exc.message) from None
+
+
+CONTROLLER_KEYS = tuple(p.key for s in CONTROLLER_SECTIONS for p in s.params)
+"""The keys a profile file may lay over the configuration (with [profile] and, for a
+baseline, [baseline.*])."""

@@ -6,22 +6,28 @@
     baseline  the conventional constant-bearing + PID autopilot (autopilot.control.baseline)
 
 A profile file (config/profiles/<name>.toml) holds a [profile] table (kind, description)
-and only the keys it changes: the tables of config/autopilot.toml ([gains], [integrator],
-[inner], [derivatives], ...) are read first and the profile's tables are laid over them, so
-the control model and limits are defined once. The profile in use is the parameter
+and only the keys it changes: the values of config/autopilot.toml are read first and the
+profile's keys are laid over them, each checked by its declaration (autopilot.config.schema),
+so the control model and limits are defined once. The profile in use is the parameter
 `controller.profile` (PROFILE_PARAM); its MAVLink name is CTL_PROFILE (PROFILE_PARAM_ID),
 an index into PROFILE_NAMES, so a ground station can switch it like any other parameter.
+
+`load_profiles` reads every profile once, at start; its `Profiles.controller_for` then does no
+file I/O, so a PARAM_SET on the event loop never reads a file.
 """
 
 from __future__ import annotations
 
-import copy
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Mapping
 
-from autopilot.config import (CONFIG_DIR, CONFIG_PROFILE_DEFAULT, DEFAULT_AUTOPILOT, PROFILES, AutopilotConfig,
-                              controller_from_table)
+from autopilot.config import (CONFIG_DIR, CONFIG_PROFILE_DEFAULT, CONTROLLER_KEYS, DEFAULT_AUTOPILOT, PROFILES,
+                              AutopilotConfig, RuleError, controller_params, load_autopilot_config)
+from autopilot.config.schema import (BASELINE_SECTIONS, CONTROLLER_SECTIONS, PROFILE_SECTIONS, Tables,
+                                     read_values)
 from autopilot.config_io import ConfigError, Table
 from autopilot.control.baseline import BaselineController, BaselineGains, BaselineParams
 from autopilot.control.controller import TrackingController
@@ -35,10 +41,10 @@ PROFILE_PARAM = "controller.profile"
 PROFILE_PARAM_ID = "CTL_PROFILE"
 """MAVLink parameter id (≤ 16 characters): an integer index into PROFILE_NAMES."""
 
-_DERIVED = {"simple": ("paper", {"controller": {"law": "simple"}})}
-"""Profiles that are another profile's file with a few keys changed."""
+_DERIVED = {"simple": ("paper", {"controller.law": "simple"})}
+"""Profiles that are another profile's file with a few values changed."""
 
-_CONTROLLER_TABLES = ("model", "controller", "gains", "integrator", "inner", "derivatives", "limits", "join")
+Controller = TrackingController | BaselineController
 
 
 @dataclass(frozen=True)
@@ -51,7 +57,7 @@ class Profile:
     params: ControllerParams | BaselineParams
     source: str
 
-    def controller(self) -> TrackingController | BaselineController:
+    def controller(self) -> Controller:
         if self.kind == "baseline":
             return BaselineController(self.params)
         return TrackingController(self.params)
@@ -73,92 +79,137 @@ def profile_name(index: int | float) -> str:
     return PROFILE_NAMES[i]
 
 
-def _overlay(base: dict, top: dict) -> dict:
-    """`base` with `top`'s tables laid over it key by key (a new dict)."""
-    out = copy.deepcopy(base)
-    for key, value in top.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = _overlay(out[key], value)
-        else:
-            out[key] = copy.deepcopy(value)
-    return out
+def _baseline_gains(v: Mapping[str, Any]) -> BaselineGains:
+    """BaselineGains from the values of [baseline.*] (angles declared in degrees, flown in radians)."""
+    def b(key: str) -> Any:
+        return v[f"baseline.{key}"]
+
+    return BaselineGains(
+        U_a=b("guidance.U_a"), Delta=b("guidance.Delta"), speed_max=b("guidance.speed_max"),
+        k_pu=b("speed.k_p"), k_iu=b("speed.k_i"), I_u_max=b("speed.I_max"),
+        omega_psi=b("yaw.omega"), zeta_psi=b("yaw.zeta"), k_ipsi=b("yaw.k_i"), I_psi_max=b("yaw.I_max"),
+        zone_psi=math.radians(b("yaw.zone_deg")),
+        omega_theta=b("pitch.omega"), zeta_theta=b("pitch.zeta"), k_itheta=b("pitch.k_i"),
+        I_theta_max=b("pitch.I_max"), zone_theta=math.radians(b("pitch.zone_deg")),
+        theta_max=math.radians(b("pitch.theta_max_deg")),
+        omega_phi=b("roll.omega"), zeta_phi=b("roll.zeta"),
+        tau_drift=b("guidance.tau_drift"), drift_max=math.radians(b("guidance.drift_max_deg")),
+        munk_feedforward=b("yaw.munk_feedforward"))
 
 
-def _baseline_gains(root: Table) -> BaselineGains:
-    b = root.table("baseline")
-    gd, sp, yw, pt, rl = (b.table(k) for k in ("guidance", "speed", "yaw", "pitch", "roll"))
-    gains = BaselineGains(
-        U_a=gd.number("U_a", positive=True), Delta=gd.number("Delta", positive=True),
-        speed_max=gd.number("speed_max", positive=True),
-        k_pu=sp.number("k_p", nonneg=True), k_iu=sp.number("k_i", nonneg=True),
-        I_u_max=sp.number("I_max", nonneg=True),
-        omega_psi=yw.number("omega", positive=True), zeta_psi=yw.number("zeta", positive=True),
-        k_ipsi=yw.number("k_i", nonneg=True), I_psi_max=yw.number("I_max", nonneg=True),
-        zone_psi=math.radians(yw.number("zone_deg", positive=True, max=180.0)),
-        omega_theta=pt.number("omega", positive=True), zeta_theta=pt.number("zeta", positive=True),
-        k_itheta=pt.number("k_i", nonneg=True), I_theta_max=pt.number("I_max", nonneg=True),
-        zone_theta=math.radians(pt.number("zone_deg", positive=True, max=180.0)),
-        theta_max=math.radians(pt.number("theta_max_deg", positive=True, max=89.0)),
-        omega_phi=rl.number("omega", positive=True), zeta_phi=rl.number("zeta", positive=True),
-        tau_drift=gd.number("tau_drift", positive=True),
-        drift_max=math.radians(gd.number("drift_max_deg", positive=True, max=89.0)),
-        munk_feedforward=yw.boolean("munk_feedforward", False))
-    for t in (gd, sp, yw, pt, rl, b):
-        t.finish()
-    return gains
-
-
-def load_profile(name: str, config_file: str | Path = DEFAULT_AUTOPILOT,
-                 profile_dir: str | Path = PROFILE_DIR) -> Profile:
-    """Read and validate profile `name` over `config_file` (errors name the file and key)."""
+def _read_profile(name: str, base: AutopilotConfig, profile_dir: str | Path) -> Profile:
+    """Profile `name`'s file validated and laid over `base` (errors name the profile file and key)."""
     if name not in PROFILE_NAMES:
         raise ConfigError(f"{PROFILE_PARAM}: unknown profile {name!r}; choose one of {', '.join(PROFILE_NAMES)}")
     file_name, extra = _DERIVED.get(name, (name, {}))
     file = Path(profile_dir) / f"{file_name}.toml"
-    top = Table.load(file)
-    base = Table.load(config_file)
-    meta = top.table("profile")
-    kind = meta.string("kind", choices=("tracking", "baseline"))
-    description = meta.string("description", "")
-    meta.finish()
-    allowed = set(_CONTROLLER_TABLES) | {"profile"} | ({"baseline"} if kind == "baseline" else set())
-    for key in top._data:
+    root = Table.load(file)
+    tables = Tables(root)
+    meta = read_values(tables, PROFILE_SECTIONS)
+    kind = meta["profile.kind"]
+    sections = (*CONTROLLER_SECTIONS, *PROFILE_SECTIONS, *(BASELINE_SECTIONS if kind == "baseline" else ()))
+    allowed = {s.path.partition(".")[0] for s in sections}
+    for key in root.keys():
         if key not in allowed:
-            raise top.error(key, f"is not a table a {kind} profile may set "
-                                 f"(allowed: {', '.join(sorted(allowed))})")
-    data = _overlay(base._data, {k: v for k, v in top._data.items() if k != "profile"})
-    data = _overlay(data, extra)
-    source = f"{file} (over {config_file})"
-    root = Table(data, source, top._text)
+            raise root.error(key, f"is not a table a {kind} profile may set (allowed: {', '.join(sorted(allowed))})")
+    values = {key: base.values[key] for key in CONTROLLER_KEYS}
+    values.update(read_values(tables, CONTROLLER_SECTIONS, partial=True))
+    values.update(extra)
     if kind == "baseline":
-        tracking = controller_from_table(root)   # validates the shared [model] and [limits]
-        params = BaselineParams(model=tracking.model, gains=_baseline_gains(root), limits=tracking.limits)
+        values.update(read_values(tables, BASELINE_SECTIONS))
+    tables.finish()
+    try:
+        tracking = controller_params(values)
+    except RuleError as exc:
+        raise tables.error_at(exc.key, exc.message) from None
+    if kind == "baseline":
+        params = BaselineParams(model=tracking.model, gains=_baseline_gains(values), limits=tracking.limits)
     else:
-        params = controller_from_table(root)
-    return Profile(name=name, kind=kind, description=description, params=params, source=source)
+        params = tracking
+    return Profile(name=name, kind=kind, description=meta["profile.description"], params=params,
+                   source=f"{file} (over {base.source})")
+
+
+def _tracking(config: AutopilotConfig, name: str) -> TrackingController:
+    """`paper` and `simple`: the config's own tables, so the gain parameters act on them."""
+    params = config.controller if name == "paper" else config.controller._replace(law="simple")
+    return TrackingController(params)
+
+
+class Profiles:
+    """Every profile of one configuration file and profile directory, read and validated once
+    (`load_profiles`); nothing here touches the disk afterwards."""
+
+    def __init__(self, profiles: Mapping[str, Profile], config_file: str | Path, profile_dir: str | Path):
+        self._profiles = dict(profiles)
+        self.config_file, self.profile_dir = str(config_file), str(profile_dir)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self._profiles)
+
+    def get(self, name: str) -> Profile:
+        if name not in self._profiles:
+            raise ConfigError(f"{PROFILE_PARAM}: unknown profile {name!r}; choose one of {', '.join(self.names)}")
+        return self._profiles[name]
+
+    def controller_for(self, config: AutopilotConfig, profile: str | None = None) -> Controller:
+        """The controller the autopilot flies for `config` (profile: `config.profile` by default).
+
+        `paper` and `simple` fly `config.controller` itself, so the gain parameters (CTL_*, INT_*,
+        INR_*, DRV_*) set over MAVLink act on them; `tuned` and `baseline` fly their profile file
+        laid over the configuration file these profiles were loaded with (the gain parameters do
+        not touch them). The limits (LIM_THRUST, LIM_TORQUE_*) are the vehicle's actuators and
+        apply to every profile.
+        """
+        name = profile or config.profile or CONFIG_PROFILE_DEFAULT
+        if name in ("paper", "simple"):
+            return _tracking(config, name)
+        prof = self.get(name)
+        params = prof.params._replace(limits=config.controller.limits)
+        return BaselineController(params) if prof.kind == "baseline" else TrackingController(params)
+
+
+def load_profiles(config_file: str | Path = DEFAULT_AUTOPILOT, profile_dir: str | Path = PROFILE_DIR) -> Profiles:
+    """Read and validate every profile over `config_file` (a bad file fails here, at start)."""
+    base = load_autopilot_config(config_file)
+    return Profiles({name: _read_profile(name, base, profile_dir) for name in PROFILE_NAMES},
+                    config_file, profile_dir)
+
+
+_LOADED: dict[tuple[str, str], Profiles] = {}
+
+
+def profiles_for(config_file: str | Path = DEFAULT_AUTOPILOT, profile_dir: str | Path = PROFILE_DIR) -> Profiles:
+    """`load_profiles` once per (configuration file, profile directory) in this process."""
+    key = (os.path.abspath(config_file), os.path.abspath(profile_dir))
+    if key not in _LOADED:
+        _LOADED[key] = load_profiles(config_file, profile_dir)
+    return _LOADED[key]
+
+
+def load_profile(name: str, config_file: str | Path = DEFAULT_AUTOPILOT,
+                 profile_dir: str | Path = PROFILE_DIR) -> Profile:
+    """Read and validate profile `name` over `config_file` now (errors name the file and key)."""
+    return _read_profile(name, load_autopilot_config(config_file), profile_dir)
 
 
 def make_controller(profile: str = DEFAULT_PROFILE, config_file: str | Path = DEFAULT_AUTOPILOT,
-                    profile_dir: str | Path = PROFILE_DIR) -> TrackingController | BaselineController:
+                    profile_dir: str | Path = PROFILE_DIR) -> Controller:
     """The controller object of profile `profile` (the value of `controller.profile`)."""
     return load_profile(profile, config_file, profile_dir).controller()
 
 
 def controller_for(config: AutopilotConfig, profile: str | None = None,
-                   profile_dir: str | Path = PROFILE_DIR) -> TrackingController | BaselineController:
-    """The controller the autopilot flies for `config` (profile: `config.profile` by default).
-
-    `paper` and `simple` fly `config.controller` itself, so the gain parameters (CTL_*, INT_*,
-    INR_*, DRV_*) set over MAVLink act on them; `tuned` and `baseline` fly their profile file
-    laid over `config.source` (the gain parameters do not touch them). The limits
-    (LIM_THRUST, LIM_TORQUE_*) are the vehicle's actuators and apply to every profile.
-    """
+                   profile_dir: str | Path = PROFILE_DIR) -> Controller:
+    """`Profiles.controller_for` over the profiles of `config.source` (DEFAULT_AUTOPILOT when that
+    is not a file), read on the first call for that file and directory and cached after it.
+    Prefer an explicit `load_profiles(...)` object loaded at start."""
     name = profile or config.profile or CONFIG_PROFILE_DEFAULT
-    if name == "paper":
-        return TrackingController(config.controller)
-    if name == "simple":
-        return TrackingController(config.controller._replace(law="simple"))
-    source = Path(config.source)
-    prof = load_profile(name, source if source.is_file() else DEFAULT_AUTOPILOT, profile_dir)
-    params = prof.params._replace(limits=config.controller.limits)
-    return BaselineController(params) if prof.kind == "baseline" else TrackingController(params)
+    if name in ("paper", "simple"):
+        return _tracking(config, name)
+    key = (os.path.abspath(config.source), os.path.abspath(profile_dir))
+    if key not in _LOADED:
+        source = config.source if Path(config.source).is_file() else DEFAULT_AUTOPILOT
+        _LOADED[key] = load_profiles(source, profile_dir)
+    return _LOADED[key].controller_for(config, name)
