@@ -18,6 +18,10 @@ Each child's stdout and stderr are read by threads into time-stamped line lists,
 can wait for a line, parse the autopilot's JSON status lines and show a stderr tail when a
 child fails. `stop()` sends SIGINT, waits, then kills; children run in their own session so a
 terminal's Ctrl-C reaches only the parent, which then stops them in order.
+
+Hermetic: the autopilot's state directory (saved parameters, stored mission) is
+`FlightSpec.state_dir` or, by default, a temporary directory of the Flight, removed by
+`close()`; a flight never reads or writes the operator's own state.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -214,6 +219,7 @@ class FlightSpec:
     arm: bool = True
     sim_args: list[str] = field(default_factory=list)
     autopilot_args: list[str] = field(default_factory=list)
+    state_dir: Path | None = None      # the autopilot's --state-dir (None: a temporary one per Flight)
 
 
 def sim_argv(spec: FlightSpec, url: str) -> list[str]:
@@ -230,9 +236,12 @@ def sim_argv(spec: FlightSpec, url: str) -> list[str]:
     return argv + list(spec.sim_args)
 
 
-def autopilot_argv(spec: FlightSpec, url: str) -> list[str]:
+def autopilot_argv(spec: FlightSpec, url: str, state_dir: Path | None = None) -> list[str]:
     argv = [*AUTOPILOT_COMMAND, "--vehicle-link", url, "--transport", spec.transport,
             "--status-interval", f"{spec.status_interval:g}"]
+    state_dir = spec.state_dir or state_dir
+    if state_dir is not None:
+        argv += ["--state-dir", str(state_dir)]
     if spec.lockstep:
         argv.append("--lockstep")
         if spec.duration is not None:      # vehicle time: ends with the simulator's last frame
@@ -265,10 +274,20 @@ class Flight:
         self.sim: Child | None = None
         self.autopilot: Child | None = None
         self.sims: list[Child] = []          # every simulator started (restarts included)
+        self._state_tmp: tempfile.TemporaryDirectory | None = None
+
+    @property
+    def state_dir(self) -> Path:
+        """The autopilot's state directory: the spec's, else this flight's temporary one."""
+        if self.spec.state_dir is not None:
+            return self.spec.state_dir
+        if self._state_tmp is None:
+            self._state_tmp = tempfile.TemporaryDirectory(prefix="auv-state-")
+        return Path(self._state_tmp.name)
 
     # -- starting --------------------------------------------------------------------------
     def start_autopilot(self) -> Child:
-        self.autopilot = Child("auv-autopilot", autopilot_argv(self.spec, self.autopilot_url))
+        self.autopilot = Child("auv-autopilot", autopilot_argv(self.spec, self.autopilot_url, self.state_dir))
         if self.autopilot.wait_line(lambda s, line: AUTOPILOT_UP in line, self.ready_timeout) is None:
             raise self.autopilot.failure(f"did not report '{AUTOPILOT_UP}' within {self.ready_timeout:g} s")
         return self.autopilot
@@ -331,10 +350,14 @@ class Flight:
             time.sleep(0.05)
 
     def close(self) -> None:
-        """Stop the simulator(s) first (the autopilot then sees the link go), then the autopilot."""
+        """Stop the simulator(s) first (the autopilot then sees the link go), then the autopilot;
+        then remove the temporary state directory, if any."""
         for child in [*self.sims, self.autopilot]:
             if child is not None:
                 child.stop()
+        if self._state_tmp is not None:
+            self._state_tmp.cleanup()
+            self._state_tmp = None
 
     def __enter__(self) -> "Flight":
         return self.start()

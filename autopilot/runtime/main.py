@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import dataclasses
 import logging
 import sys
 from pathlib import Path
 
 from autopilot.config import DEFAULT_AUTOPILOT, PROFILES, ConfigError, load_autopilot_config
+from autopilot.config.profiles import PROFILE_PARAM, profiles_for
+from autopilot.config.state_dir import legacy_files, start_report, state_files
 from autopilot.links.factory import KINDS
-from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, default_params_path, load_overrides
+from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_overrides
 from autopilot.mission.trajectory_file import load_trajectory_mission
 from autopilot.runtime.app import AppOptions, AutopilotApp
+
+
+log = logging.getLogger("auv.autopilot")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--config", type=Path, default=DEFAULT_AUTOPILOT, help="autopilot TOML (default config/autopilot.toml)")
     ap.add_argument("--profile", choices=PROFILES, metavar="NAME",
                     help=f"controller profile to fly ({', '.join(PROFILES)}; default: a CTL_PROFILE saved in "
-                         "--params, else [controller] profile of --config)")
+                         "the state directory, else [controller] profile of --config)")
     ap.add_argument("--mission", type=Path, help="trajectory mission TOML, e.g. config/missions/paper_circle.toml")
     ap.add_argument("--arm", action="store_true", help="arm at start-up and fly the mission")
     ap.add_argument("--log", type=Path, metavar="FILE", help="write the per-tick log (docs/logs.md) to FILE")
@@ -48,10 +52,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--compid", type=int, default=1, metavar="N",
                    help="MAVLink component id (default 1, MAV_COMP_ID_AUTOPILOT1: MAVSDK needs it)")
     g.add_argument("--tlog", type=Path, metavar="FILE", help="record all GCS traffic to FILE (.tlog, mavlogdump.py reads it)")
+    g.add_argument("--state-dir", type=Path, metavar="DIR",
+                   help="where saved parameters (params.json) and the stored mission (mission.json) live "
+                        "(default: $XDG_STATE_HOME/auv-autopilot/vehicle-<sysid>, ~/.local/state/... when unset)")
     g.add_argument("--params", type=Path, metavar="FILE",
-                   help="where PARAM_SET values persist (default: <config>.params.json next to --config)")
+                   help="where PARAM_SET values persist (default: params.json in the state directory)")
     g.add_argument("--mission-store", type=Path, metavar="FILE",
-                   help="where a mission accepted over MAVLink persists (default: <config>.mission.json)")
+                   help="where a mission accepted over MAVLink persists (default: mission.json in the state directory)")
     ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return ap
 
@@ -60,20 +67,6 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
                         format="auv-autopilot: %(message)s")
-    params_path = args.params or default_params_path(args.config)
-    try:
-        base = load_autopilot_config(args.config)
-        overrides = load_overrides(params_path)
-        if args.profile is not None:     # the command line wins over a saved CTL_PROFILE
-            base = dataclasses.replace(base, profile=args.profile)
-            overrides.pop(PROFILE_SPEC.name, None)
-        params = ParamTable(base)
-        params.apply_overrides(overrides, str(params_path))
-        config = params.config
-        mission = load_trajectory_mission(args.mission) if args.mission else None
-    except ConfigError as exc:
-        print(f"auv-autopilot: configuration error: {exc}", file=sys.stderr)
-        return 2
     for name, value, lo, hi in (("--sysid", args.sysid, 1, 255), ("--compid", args.compid, 1, 255)):
         if value is not None and not lo <= value <= hi:
             print(f"auv-autopilot: {name} must be in {lo}..{hi}, got {value}", file=sys.stderr)
@@ -81,14 +74,38 @@ def main(argv=None) -> int:
     if args.duration is not None and not args.duration > 0:
         print("auv-autopilot: --duration must be positive", file=sys.stderr)
         return 2
+    sysid = args.sysid if args.sysid is not None else args.vehicle_id
+    files = state_files(sysid, args.state_dir, args.params, args.mission_store)
+    try:
+        base = load_autopilot_config(args.config)
+        profiles_for(args.config)       # every profile read and checked now, never on the event loop
+        overrides = load_overrides(files.params)
+        if args.profile is not None:     # the command line wins over a saved CTL_PROFILE
+            base = base.with_values({PROFILE_PARAM: args.profile})
+            overrides.pop(PROFILE_SPEC.name, None)
+        params = ParamTable(base)
+        applied = params.apply_overrides(overrides, str(files.params))
+        config = params.config
+        mission = load_trajectory_mission(args.mission) if args.mission else None
+    except ConfigError as exc:
+        print(f"auv-autopilot: configuration error: {exc}", file=sys.stderr)
+        return 2
+    if files.uses_directory:
+        try:
+            files.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            print(f"auv-autopilot: cannot create the state directory {files.directory}: "
+                  f"{exc.strerror or exc} (choose another with --state-dir)", file=sys.stderr)
+            return 2
+    for line in start_report(files, applied, legacy_files(args.config)):
+        log.warning(line) if line.startswith("WARNING") else log.info(line)
     options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, lockstep=args.lockstep,
                          vehicle_id=args.vehicle_id, arm=args.arm, log_path=args.log,
                          status_interval=args.status_interval, duration=args.duration,
                          stale_timeout=config.failsafes.stale_state_timeout,
                          link_timeout=config.failsafes.link_timeout,
                          gcs_urls=args.gcs or ["udpout:127.0.0.1:14550"], sysid=args.sysid, compid=args.compid,
-                         tlog_path=args.tlog, params_path=params_path,
-                         mission_store=args.mission_store or args.config.with_name(args.config.stem + ".mission.json"))
+                         tlog_path=args.tlog, params_path=files.params, mission_store=files.mission)
     app = AutopilotApp(config, mission, options, params)
     try:
         return asyncio.run(app.run())

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import json
 import queue
+import shutil
 import signal
 import sys
 import time
@@ -24,6 +25,8 @@ scenario's initial error, ocean current and actuator limits), show live progress
 T, Γ, loop rate, failsafe) from the autopilot's status lines, stop both at the end or on
 Ctrl-C, then write into --out: run.auvlog (the autopilot's tick log, docs/logs.md), the
 figures of `auv paper`, metrics.json, and each process's output (sim.log, autopilot.log).
+The autopilot's state directory (saved parameters, stored mission) is --out/state, emptied at
+the start of each demo, or --state-dir: a demo never reads the operator's saved parameters.
 
 Pacing: lockstep by default, at --speed 1 (simulated time paced to the wall clock, watchable;
 deterministic all the same), --speed 4 (4x) or --speed max (as fast as both processes go).
@@ -56,6 +59,8 @@ def add_parser(subparsers) -> None:
                    help="instead of --mission: a mission file (.plan, .waypoints or .toml, docs/missions-cli.md) "
                         "that the demo uploads, arms, sets AUTO and starts over the autopilot's GCS link, "
                         "as an operator does with `auv mission upload`, `auv arm`, `auv mode auto`, `auv start`")
+    p.add_argument("--state-dir", type=Path, metavar="DIR",
+                   help="the autopilot's state directory, kept as it is (default: OUT/state, emptied at start)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object on stdout")
     p.add_argument("--no-figures", action="store_true", help="write the log and metrics only")
     p.set_defaults(func=run)
@@ -176,6 +181,10 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         err.print(f"auv demo: cannot create {out}: {exc.strerror or exc}", highlight=False)
         return EXIT_FAILED
+    state_dir = args.state_dir
+    if state_dir is None:                 # fresh: no saved parameter of an earlier demo applies
+        state_dir = out / "state"
+        shutil.rmtree(state_dir, ignore_errors=True)
     log_path = out / "run.auvlog"
     plan_items, gcs_port = None, None
     if args.plan is not None:
@@ -190,13 +199,12 @@ def run(args: argparse.Namespace) -> int:
     spec = FlightSpec(transport=args.transport, lockstep=not args.realtime,
                       speed=None if args.realtime else args.speed, duration=args.duration,
                       log=log_path, mission=args.mission, scenario=args.scenario, vehicle=args.vehicle,
-                      config=args.config, status_interval=0.5)
+                      config=args.config, status_interval=0.5, state_dir=state_dir)
     if args.realtime:
         spec.speed = 1.0
     if plan_items is not None:
         spec.mission, spec.arm = None, False
-        spec.autopilot_args += ["--gcs", f"udpout:127.0.0.1:{gcs_port}", "--params", str(out / "params.json"),
-                                "--mission-store", str(out / "mission.json")]
+        spec.autopilot_args += ["--gcs", f"udpout:127.0.0.1:{gcs_port}"]
     pace = "real time" if args.realtime else ("lockstep, speed max" if args.speed is None
                                                else f"lockstep, speed x{args.speed:g}")
     title = f"auv demo: {args.transport}, {pace}, {args.duration:g} s"

@@ -1,7 +1,8 @@
 """A simulated vehicle for the ground-tool tests: `auv-sim run --lockstep --speed max` (listening)
 and `auv-autopilot` (connecting to it, in lockstep) on free loopback ports, with one GCS link
-toward a free UDP port where the ground tool under test listens. The autopilot's parameter
-file, mission store and tlog go into a temporary directory, never into config/."""
+toward a free UDP port where the ground tool under test listens. The autopilot's state
+directory (parameter file, mission store) and tlog are in a temporary directory, never in
+config/ nor the operator's state directory."""
 
 from __future__ import annotations
 
@@ -26,9 +27,8 @@ class GroundVehicle:
         self.tlog = tmp / "gcs.tlog"
         spec = FlightSpec(layout="sim-listens", lockstep=True, speed=None, duration=None, mission=None,
                           arm=False, scenario=SCENARIO_DIR / "calm.toml",
+                          state_dir=tmp,
                           autopilot_args=["--gcs", f"udpout:127.0.0.1:{self.gcs_port}",
-                                          "--params", str(tmp / "params.json"),
-                                          "--mission-store", str(tmp / "mission.json"),
                                           "--tlog", str(self.tlog), *(extra_autopilot_args or [])])
         self.flight = Flight(spec, ready_timeout=60.0)
 

@@ -56,7 +56,7 @@ class Pair:
                  sim: bool = True):
         self.tmp = tmp
         self.vport, self.gport = free_port("mavlink"), free_port("mavlink")
-        self.params = tmp / "params.json"
+        self.params = tmp / "params.json"         # the state directory's files (--state-dir tmp)
         self.store = tmp / "mission.json"
         self.tlog = tmp / "gcs.tlog"
         self.procs = []
@@ -70,8 +70,8 @@ class Pair:
         self.ap_out = tmp / "autopilot.out"
         with open(self.ap_out, "w") as out:
             self.ap = subprocess.Popen([*AUTOPILOT, "--vehicle-link", f"udpout:127.0.0.1:{self.vport}", "--lockstep",
-                                        "--gcs", f"udpin:127.0.0.1:{self.gport}", "--params", str(self.params),
-                                        "--mission-store", str(self.store), "--tlog", str(self.tlog),
+                                        "--gcs", f"udpin:127.0.0.1:{self.gport}", "--state-dir", str(tmp),
+                                        "--tlog", str(self.tlog),
                                         "--status-interval", "0", *extra],
                                        stdout=out, stderr=subprocess.STDOUT, text=True)
         self.procs.append(self.ap)
