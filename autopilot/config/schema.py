@@ -223,7 +223,7 @@ SECTIONS: tuple[Section, ...] = (
             num("g", "acceleration of gravity", 9.81, POSITIVE, "m/s^2")),
     section("controller", "controller", "The controller flown and the law of the tables below (profile "
                                         "`paper`); profiles lay their own keys over them (config/profiles/).",
-            choice("profile", "controller profile flown (docs/controller.md, \"Comparison of profiles\")",
+            choice("profile", "controller profile flown (config/profiles/, docs/controller.md)",
                    PROFILES, CONFIG_PROFILE_DEFAULT, mavlink="CTL_PROFILE", mav_index=32),
             choice("law", "proposed (Proposition 2) or simple ((21) + lambda e1)", LAWS, "proposed"),
             flag("integral", "bounded integral term (29)-(31)", True)),

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from autopilot.config import load_autopilot_config
+from autopilot.config import PROFILES, load_autopilot_config
 from autopilot.config_io import ConfigError
 from autopilot.links.gcs.params import PARAMS, ParamTable, load_overrides, save_overrides
 from autopilot.vehicle.modes import EndAction, FailsafeAction, Mode, ModeMachine
@@ -70,3 +70,52 @@ def test_param_names_fit_and_overrides_round_trip(tmp_path):
     path.write_text('{"LIM_THRUST": -5}')
     with pytest.raises(ConfigError, match="LIM_THRUST"):
         ParamTable(load_autopilot_config()).apply_overrides(load_overrides(path), str(path))
+
+
+def test_param_set_uses_the_loaders_cross_rules_and_keeps_the_old_config():
+    table = ParamTable(load_autopilot_config())
+    before = table.config
+    r = table.propose("FS_STALE_TMO", 0.015, armed=False, max_ref_speed=None)
+    assert not r.accepted and r.value == 0.25 and r.config is before, r
+    assert r.reason == "FS_STALE_TMO: failsafe.stale_state_timeout must cover at least two control periods (0.02 s)"
+    assert table.config is before and table.value("FS_STALE_TMO") == 0.25
+
+
+def test_param_set_changes_exactly_one_value_through_the_typed_config():
+    table = ParamTable(load_autopilot_config())
+    before = dict(table.config.values)
+    assert table.propose("CTL_KXI_Y", 1500.0, armed=False, max_ref_speed=None).accepted
+    changed = {k for k, v in table.config.values.items() if v != before[k]}
+    assert changed == {"gains.K_xi"} and table.config.values["gains.K_xi"] == (900.0, 1500.0, 1870.0)
+    assert list(table.config.controller.gains.K_xi) == [900.0, 1500.0, 1870.0]
+    assert table.propose("MIS_END_ACT", 1.0, armed=True, max_ref_speed=None).accepted
+    assert table.config.mission.end_action == "surface" and table.value("MIS_END_ACT") == 1.0
+    assert table.propose("FS_GCS_ACT", 2.0, armed=False, max_ref_speed=None).accepted
+    assert table.config.gcs.loss_action == "surface"
+    assert table.overrides() == {"CTL_KXI_Y": 1500.0, "MIS_END_ACT": 1.0, "FS_GCS_ACT": 2.0}
+
+
+def test_profile_parameter_switches_disarmed_only():
+    table = ParamTable(load_autopilot_config())
+    assert table.value("CTL_PROFILE") == PROFILES.index("tuned")
+    r = table.propose("CTL_PROFILE", float(PROFILES.index("paper")), armed=True, max_ref_speed=None)
+    assert not r.accepted and "disarm" in r.reason and table.config.profile == "tuned", r
+    assert not table.propose("CTL_PROFILE", 4.0, armed=False, max_ref_speed=None).accepted
+    assert table.propose("CTL_PROFILE", float(PROFILES.index("baseline")), armed=False, max_ref_speed=None).accepted
+    assert table.config.profile == "baseline" and table.config.values["controller.profile"] == "baseline"
+
+
+def test_param_table_ranges_are_the_declarations():
+    table = ParamTable(load_autopilot_config())
+    for spec in PARAMS:
+        assert spec.min <= table.value(spec.name) <= spec.max, f"{spec.name}: the shipped value is out of range"
+        r = table.propose(spec.name, spec.max + 1.0, armed=False, max_ref_speed=None)
+        assert not r.accepted and "out of range" in r.reason, (spec.name, r)
+
+
+def test_apply_overrides_says_what_it_applied(tmp_path):
+    table = ParamTable(load_autopilot_config())
+    applied = table.apply_overrides({"CTL_EPS": 0.101, "FS_GCS_TMO": 5.0}, "p.json")
+    assert applied == [("CTL_EPS", 0.1, 0.101), ("FS_GCS_TMO", 5.0, 5.0)]
+    with pytest.raises(ConfigError, match=r"^p\.json: unknown parameter 'CTL_NOPE'"):
+        table.apply_overrides({"CTL_NOPE": 1.0}, "p.json")

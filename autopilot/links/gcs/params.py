@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from autopilot.config import AutopilotConfig
+from autopilot.config.reference import cell
 from autopilot.config.schema import CHOICE, MAVLINK_PARAMS, VECTOR, Param
 from autopilot.config_io import ConfigError
 from autopilot.control.conditions import check_gain_conditions
@@ -184,7 +185,8 @@ def markdown_table(config: AutopilotConfig) -> str:
     """The parameter table of docs/gcs.md (a test keeps the document in sync with this)."""
     lines = ["| name | default | min | max | unit | description |", "|---|---|---|---|---|---|"]
     for p in PARAMS:
-        lines.append(f"| `{p.name}` | {p.read(config.values):g} | {p.min:g} | {p.max:g} | {p.unit} | {p.description} |")
+        lines.append(f"| `{p.name}` | {p.read(config.values):g} | {p.min:g} | {p.max:g} | {p.unit} "
+                     f"| {cell(p.description)} |")
     return "\n".join(lines)
 
 
