@@ -8,7 +8,7 @@ from the code that reads the files.
 
 from __future__ import annotations
 
-from autopilot.config.schema import SECTIONS, VECTOR, Param, Section
+from autopilot.config.schema import FLOAT, INT, SECTIONS, VECTOR, Param, Section
 
 _SCOPES = {
     "controller": "config/autopilot.toml; a profile file may lay its own values over it",
@@ -73,7 +73,7 @@ def _value(p: Param, value) -> str:
 
 def _row(p: Param) -> str:
     default = "required" if p.required else f"`{_value(p, p.default)}`"
-    rng = p.range.text() if p.kind in ("float", "int", VECTOR) and p.range.text() != "any" else ""
+    rng = p.range.text() if p.kind in (FLOAT, INT, VECTOR) and p.range.text() != "any" else ""
     mavlink = ", ".join(f"`{n}`" for n in p.mavlink_names())
     return f"| `{p.name}` | {p.type_text()} | {default} | {rng} | {p.unit} | {mavlink} | {cell(p.doc)} |"
 

@@ -126,6 +126,8 @@ class Param:
         if self.kind == FLOAT:
             return self._number(raw, "")
         if self.kind == VECTOR:
+            if hasattr(raw, "tolist"):          # a numpy array from code, not from TOML
+                raw = raw.tolist()
             if not isinstance(raw, (list, tuple)) or len(raw) != self.size:
                 raise ValueError(f"must be a list of {self.size} numbers, got {raw!r}")
             return tuple(self._number(v, f"entry {i + 1} ") for i, v in enumerate(raw))
@@ -396,7 +398,7 @@ def _check_declarations() -> None:
         if p.mavlink:
             assert p.kind in (FLOAT, VECTOR, CHOICE) and p.range.closed, f"{p.key}: MAVLink needs [min, max]"
         if not p.required and p.kind != TEXT:
-            p.check(list(p.default) if p.kind == VECTOR else p.default)   # defaults obey their own range
+            p.check(p.default)          # defaults obey their own range
         parent = p.key.rpartition(".")[0]
         assert parent in SECTION, f"{p.key}: no section {parent}"
     for s in SECTIONS:
@@ -465,6 +467,6 @@ def check_value(key: str, value: Any) -> Any:
     if p is None:
         raise ConfigError(f"{key} is not a known key")
     try:
-        return p.check(list(value) if p.kind == VECTOR else value)
+        return p.check(value)
     except ValueError as exc:
         raise ConfigError(f"{key} {exc}") from None

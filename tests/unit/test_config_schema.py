@@ -11,8 +11,8 @@ import pytest
 from autopilot.config import (DEFAULT_AUTOPILOT, DEFAULT_GCS, DEFAULT_GEODETIC, ConfigError, build_config,
                               load_autopilot_config)
 from autopilot.config.profiles import PROFILE_DIR
-from autopilot.config.schema import (MAVLINK_PARAMS, PARAM, POSITIVE, SECTION, SECTIONS, VECTOR, Range,
-                                     check_value)
+from autopilot.config.schema import (CHOICE, FLOAT, MAVLINK_PARAMS, PARAM, POSITIVE, SECTION, SECTIONS, VECTOR,
+                                     Range, check_value)
 from autopilot.control.join import JoinParams
 from autopilot.guidance.envelope import Envelope
 from autopilot.links.gcs.params import PARAMS
@@ -46,7 +46,7 @@ def test_every_declaration_has_a_doc_and_numbers_a_unit_or_a_reason_not_to():
     unitless = {"baseline.yaw.zeta", "baseline.pitch.zeta", "baseline.roll.zeta", "mission.max_items"}
     for p in PARAM.values():
         assert p.doc and "\n" not in p.doc, f"{p.key}: a one-line doc is required"
-        if p.kind in ("float", VECTOR) and p.key not in unitless:
+        if p.kind in (FLOAT, VECTOR) and p.key not in unitless:
             assert p.unit, f"{p.key}: a number needs its unit"
 
 
@@ -66,7 +66,7 @@ def test_mavlink_parameters_are_todays_contract_in_todays_order():
 def test_one_range_per_parameter_for_toml_and_mavlink():
     for spec in PARAMS:
         decl = PARAM[spec.key]
-        if decl.kind == "choice":
+        if decl.kind == CHOICE:
             assert (spec.min, spec.max) == (0, len(decl.choices) - 1), spec.name
             continue
         assert (spec.min, spec.max) == (decl.range.lo, decl.range.hi), spec.name
