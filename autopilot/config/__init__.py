@@ -25,9 +25,10 @@ from autopilot.control.params import (DERIVATIVE_MODES, ControlModel, Controller
                                       InnerGains, IntegratorParams, Limits, OuterGains)
 from autopilot.guidance.envelope import Envelope
 
-__all__ = ["AutopilotConfig", "ConfigError", "CONFIG_DIR", "CONFIG_PROFILE_DEFAULT", "DEFAULT_AUTOPILOT",
-           "Failsafes", "GCS_LOSS_ACTIONS", "GcsConfig", "Geodetic", "PROFILES", "Rates", "RuleError", "STREAMS",
-           "build_config", "controller_params", "load_autopilot_config"]
+__all__ = ["AutopilotConfig", "ConfigError", "CONFIG_DIR", "CONFIG_PROFILE_DEFAULT", "CONTROLLER_KEYS",
+           "DEFAULT_AUTOPILOT", "DEFAULT_GCS", "DEFAULT_GEODETIC", "Failsafes", "GCS_LOSS_ACTIONS", "GcsConfig",
+           "Geodetic", "PROFILES", "Rates", "RuleError", "STREAMS", "build_config", "controller_params",
+           "load_autopilot_config", "read_config_values"]
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 DEFAULT_AUTOPILOT = CONFIG_DIR / "autopilot.toml"
