@@ -25,7 +25,6 @@ from typing import Callable
 import numpy as np
 
 from autopilot.config import AutopilotConfig
-from autopilot.config.profiles import controller_for as profile_controller
 from autopilot.control.conditions import check_gain_conditions
 from autopilot.control.controller import TrackingController
 from autopilot.control.reference import CircleReference
@@ -77,8 +76,10 @@ class AppOptions:
 
 class AutopilotApp:
     def __init__(self, config: AutopilotConfig, mission: TrajectoryMission | None, options: AppOptions,
-                 param_table: ParamTable | None = None,
-                 controller_for: Callable[[AutopilotConfig], object] = profile_controller):
+                 param_table: ParamTable | None = None, *,
+                 controller_for: Callable[[AutopilotConfig], object]):
+        """`controller_for(config)`: the controller of a parameter set, from profiles loaded
+        once at start (autopilot.config.profiles.load_profiles): never a file read on the loop."""
         self.config, self.mission, self.opt = config, mission, options
         self.sysid = options.sysid if options.sysid is not None else options.vehicle_id
         self.params = param_table if param_table is not None else ParamTable(config)
