@@ -12,7 +12,7 @@ from autopilot.config_io import ConfigError, Table
 from autopilot.guidance.envelope import END_ACTIONS, Envelope
 from autopilot.control.join import JoinParams
 from autopilot.control.params import (DERIVATIVE_MODES, ControlModel, ControllerParams, DerivativeOptions,
-                                      InnerGains, IntegratorParams, Limits, OuterGains)
+                                      InnerGains, IntegratorParams, Limits, OuterGains, control_model)
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 DEFAULT_AUTOPILOT = CONFIG_DIR / "autopilot.toml"
@@ -117,10 +117,10 @@ def _model(t: Table) -> ControlModel:
         raise t.error("added_mass", "must be axisymmetric (second and third entries equal)")
     k_dl = t.vector("K_dl", 2, nonneg=True)
     k_dq = t.vector("K_dq", 2, nonneg=True)
-    model = ControlModel(m=m, m1=m + ma[0], m2=m + ma[1], k_dl1=k_dl[0], k_dl2=k_dl[1],
-                         k_dq1=k_dq[0], k_dq2=k_dq[1], beta_gb=t.number("beta_gb", 0.0),
-                         J=t.vector("inertia", positive=True), r_G=t.vector("r_G", default=[0.0] * 3),
-                         g=t.number("g", 9.81, positive=True))
+    model = control_model(m=m, m1=m + ma[0], m2=m + ma[1], k_dl1=k_dl[0], k_dl2=k_dl[1],
+                          k_dq1=k_dq[0], k_dq2=k_dq[1], beta_gb=t.number("beta_gb", 0.0),
+                          J=t.vector("inertia", positive=True), r_G=t.vector("r_G", default=[0.0] * 3),
+                          g=t.number("g", 9.81, positive=True))
     if not model.m1 < model.m2:
         raise t.error("added_mass", "must describe a slender body (m̂_a1 < m̂_a2, so m12 < 0)")
     return model

@@ -2,7 +2,7 @@
 
     k_p1 > (1 + m2/(2 m1))² β_dq S,   k_p2 > (1 − m2/m1)² β_dq S,
     S = sup|v_r|                       (19), without the integral term
-    S = sup|v_r| + K_I Ï_max/(2 k_vI)  (38), with it (NOTES.md 5: the bound on |v̄_r| carries K_I)
+    S = sup|v_r| + K_I Ï_max/(2 k_vI)  (38), with it (C5, docs/controller.md: |v̄_r| carries K_I)
 """
 
 from __future__ import annotations
@@ -36,8 +36,7 @@ def speed_bound(params: ControllerParams, max_ref_speed: float) -> float:
 def _coefficients(params: ControllerParams) -> tuple[float, float]:
     """(1 + m2/(2 m1))² β_dq and (1 − m2/m1)² β_dq."""
     m = params.model
-    beta_dq = m.k_dq2 / m.m2
-    return (1.0 + m.m2 / (2.0 * m.m1)) ** 2 * beta_dq, (1.0 - m.m2 / m.m1) ** 2 * beta_dq
+    return (1.0 + m.m2 / (2.0 * m.m1)) ** 2 * m.beta_dq, (1.0 - m.m2 / m.m1) ** 2 * m.beta_dq
 
 
 def gain_bounds(params: ControllerParams, max_ref_speed: float) -> tuple[float, float]:

@@ -17,35 +17,63 @@ import numpy as np
 from numba import njit
 
 from autopilot.control.inner import inner_integrator_step, inner_torque
-from autopilot.control.join import JoinParams, join_offset
 from autopilot.control.integrator import integrator_accel, integrator_jerk, integrator_step, sat, sat_rate
+from autopilot.control.join import join_offset, read_join
+from autopilot.control.layout import Layout, check_compiled, fingerprint
 from autopilot.control.outer import (alpha_r, alpha_r_rate, apparent_force, apparent_force_rate,
                                      momentum_rate, proposed_attitude, simple_attitude,
                                      thrust_command)
-from autopilot.control.params import (ControlModel, ControllerParams, InnerGains, IntegratorParams,
-                                      Limits, OuterGains)
+from autopilot.control.params import (LAW_SIMPLE, LAWS, PARAMS, ControllerParams, check_model,
+                                      read_derivatives, read_gains, read_inner, read_integrator,
+                                      read_limits, read_model)
 from autopilot.control.reference import ReferenceSample
 from autopilot.control.saturation import clip_axis, saturate
 from autopilot.geometry import cross
 
-LAWS = ("proposed", "simple")
+DIAG = Layout([
+    ("xi_tilde", 3, "m"),              # ξ − ξ_r
+    ("alpha_r", 1, "kg·m/s"),          # (34)
+    ("f_p_bar_norm", 1, "N"),          # |f̄_p| (37)
+    ("Omega_d", 3, "rad/s"),           # (27)/(21)
+    ("Omega_d_dot", 3, "rad/s²"),
+    ("Omega_tilde", 3, "rad/s"),       # Ω − Ω_d
+    ("T_cmd", 1, "N"),                 # before saturation
+    ("Gamma_cmd", 3, "N·m"),           # before saturation
+    ("I", 3, "m"),                     # I_ξ̃ (29)
+    ("gamma_err", 1, ""),              # 1 − uᵀRᵀγ (Lemma 2's L1); 0 for "simple"
+    ("join_offset", 1, "m"),           # |ξ_v − ξ_r| of the join manoeuvre (join.py)
+])
+"""Per-tick internals (Diagnostics), one float each in the order of DIAG_FIELDS."""
+DIAG_FIELDS = DIAG.columns
+N_DIAG = DIAG.size
 
-DIAG_FIELDS = (
-    "xi_tilde_x", "xi_tilde_y", "xi_tilde_z",      # m, ξ − ξ_r
-    "alpha_r",                                     # kg·m/s (34)
-    "f_p_bar_norm",                                # N, |f̄_p| (37)
-    "Omega_d_x", "Omega_d_y", "Omega_d_z",         # rad/s (27)/(21)
-    "Omega_d_dot_x", "Omega_d_dot_y", "Omega_d_dot_z",  # rad/s²
-    "Omega_tilde_x", "Omega_tilde_y", "Omega_tilde_z",  # rad/s
-    "T_cmd", "Gamma_cmd_x", "Gamma_cmd_y", "Gamma_cmd_z",  # before saturation
-    "I_x", "I_y", "I_z",                           # m, I_ξ̃ (29)
-    "gamma_err",                                   # 1 − uᵀRᵀγ (Lemma 2's L1); 0 for "simple"
-    "join_offset",                                 # m, |ξ_v − ξ_r| of the join manoeuvre (join.py)
-)
-N_DIAG = len(DIAG_FIELDS)
-STATE_SIZE = 24
-JOIN_STATE = slice(16, STATE_SIZE)
+JOIN = Layout([
+    ("phase", 1),                      # 0 not started, 1 joining, 2 done
+    ("elapsed", 1, "s"),
+    ("e0", 3, "m"),                    # e₀ = ξ − ξ_r at engagement
+    ("w0", 3, "m/s"),                  # w₀ = v + c r₁ − v_r at engagement
+])
+"""The join manoeuvre's state (join.py), a block of STATE."""
+
+STATE = Layout([
+    ("I", 3, "m"),                     # I_ξ̃ (29)
+    ("I_dot", 3, "m/s"),               # İ_ξ̃
+    ("u", 3, ""),                      # u ∈ S² (22)
+    ("I_Omega", 3, "rad"),             # I_Ω̃ (14)
+    ("f_filt", 3, "N"),                # low-passed f̄_p ("filtered", "hybrid")
+    ("f_primed", 1, ""),               # 1 once f_filt holds a value
+    ("join", JOIN),
+])
+"""ControllerState.x."""
+STATE_SIZE = STATE.size
+JOIN_STATE = STATE.slice("join")
 """The join manoeuvre's part of ControllerState.x (phase, elapsed, e₀, w₀)."""
+
+_P = PARAMS.indices()
+_S = STATE.indices()
+_J = JOIN.indices()
+_D = DIAG.indices()
+_LAYOUTS = fingerprint(PARAMS, STATE, DIAG)
 
 
 class Measurement(NamedTuple):
@@ -60,35 +88,33 @@ class Measurement(NamedTuple):
 
 class ControllerState(NamedTuple):
     """Integrator states, kept outside the controller object (as Drake's context), packed in
-    one array so a control tick passes a single buffer to compiled code:
-    I_ξ̃ (m) | İ_ξ̃ (m/s) | u ∈ S² (22) | I_Ω̃ (rad) (14) | low-passed f̄_p (N) | f̄_p filter primed
-    | join: phase (0 not started, 1 joining, 2 done), elapsed (s), e₀ (m), w₀ (m/s) (join.py)."""
+    one array laid out by STATE so a control tick passes a single buffer to compiled code."""
 
     x: np.ndarray
 
     @property
     def I(self) -> np.ndarray:
-        return self.x[0:3]
+        return self.x[STATE.slice("I")]
 
     @property
     def I_dot(self) -> np.ndarray:
-        return self.x[3:6]
+        return self.x[STATE.slice("I_dot")]
 
     @property
     def u(self) -> np.ndarray:
-        return self.x[6:9]
+        return self.x[STATE.slice("u")]
 
     @property
     def I_Omega(self) -> np.ndarray:
-        return self.x[9:12]
+        return self.x[STATE.slice("I_Omega")]
 
     @property
     def f_filt(self) -> np.ndarray:
-        return self.x[12:15]
+        return self.x[STATE.slice("f_filt")]
 
     @property
     def join_phase(self) -> int:
-        return int(self.x[16])
+        return int(self.x[STATE.offset("join.phase")])
 
 
 class ActuatorCommand(NamedTuple):
@@ -100,7 +126,7 @@ class ActuatorCommand(NamedTuple):
 
 
 class Diagnostics:
-    """Per-tick internals in the order of DIAG_FIELDS; `diag["alpha_r"]` reads one by name."""
+    """Per-tick internals laid out by DIAG; `diag["alpha_r"]` reads one column by name."""
 
     __slots__ = ("values",)
 
@@ -108,7 +134,66 @@ class Diagnostics:
         self.values = values
 
     def __getitem__(self, name: str) -> float:
-        return float(self.values[DIAG_FIELDS.index(name)])
+        return float(self.values[DIAG.column(name)])
+
+
+@njit(cache=True)
+def _compiled_layouts():
+    """The layouts fingerprint this file's cached kernels were compiled with."""
+    return _LAYOUTS
+
+
+_checked = False
+
+
+def _check_kernel_cache() -> None:
+    """Once per process: the cached kernels index PARAMS, STATE and DIAG as declared now."""
+    global _checked
+    if not _checked:
+        check_compiled(_compiled_layouts(), _LAYOUTS, __file__)
+        _checked = True
+
+
+@njit(cache=True)
+def _unpack_state(S):
+    """Views of the blocks of a packed ControllerState: I, İ, u, I_Ω̃, f_filt, primed, join."""
+    return (S[_S.I], S[_S.I_dot], S[_S.u], S[_S.I_Omega], S[_S.f_filt], S[_S.f_primed] != 0.0,
+            S[_S.join])
+
+
+@njit(cache=True)
+def _pack_state(I, I_dot, u, I_Omega, f_filt, f_primed, J):
+    S = np.empty(STATE_SIZE)
+    S[_S.I] = I
+    S[_S.I_dot] = I_dot
+    S[_S.u] = u
+    S[_S.I_Omega] = I_Omega
+    S[_S.f_filt] = f_filt
+    S[_S.f_primed] = 1.0 if f_primed else 0.0
+    S[_S.join] = J
+    return S
+
+
+@njit(cache=True)
+def _diag_outer(diag, xi_tilde, alpha, f_bar_norm, Omega_d, Omega_d_dot, T_cmd, I, gamma_err,
+                join_offset_norm):
+    """Write the outer loop's fields of DIAG."""
+    diag[_D.xi_tilde] = xi_tilde
+    diag[_D.alpha_r] = alpha
+    diag[_D.f_p_bar_norm] = f_bar_norm
+    diag[_D.Omega_d] = Omega_d
+    diag[_D.Omega_d_dot] = Omega_d_dot
+    diag[_D.T_cmd] = T_cmd
+    diag[_D.I] = I
+    diag[_D.gamma_err] = gamma_err
+    diag[_D.join_offset] = join_offset_norm
+
+
+@njit(cache=True)
+def _diag_inner(diag, Omega_tilde, Gamma_cmd):
+    """Write the inner loop's fields of DIAG."""
+    diag[_D.Omega_tilde] = Omega_tilde
+    diag[_D.Gamma_cmd] = Gamma_cmd
 
 
 @njit(cache=True)
@@ -127,19 +212,19 @@ def _rotate_on_sphere(u, Omega_u, dt):
 @njit(cache=True)
 def _join(join, J, xi, R, v, xi_r, v_r, a_r, j_r, dt):
     """The virtual reference ξ_v = ξ_r + e of the join manoeuvre and the next join state J."""
-    if not join.enabled or J[0] == 2.0:
+    if not join.enabled or J[_J.phase] == 2.0:
         return xi_r, v_r, a_r, j_r, J, 0.0                      # the caller copies J into S_next
     J_next = J.copy()
-    if J[0] == 0.0:                                             # engage: capture e₀ and w₀
-        J_next[0] = 1.0
-        J_next[1] = 0.0
-        J_next[2:5] = xi - xi_r
-        J_next[5:8] = v + join.lead * R[:, 0] - v_r
-    e, e_d, e_dd, e_ddd, done = join_offset(J_next[1], J_next[2:5], J_next[5:8],
+    if J[_J.phase] == 0.0:                                      # engage: capture e₀ and w₀
+        J_next[_J.phase] = 1.0
+        J_next[_J.elapsed] = 0.0
+        J_next[_J.e0] = xi - xi_r
+        J_next[_J.w0] = v + join.lead * R[:, 0] - v_r
+    e, e_d, e_dd, e_ddd, done = join_offset(J_next[_J.elapsed], J_next[_J.e0], J_next[_J.w0],
                                             join.speed, join.ramp, join.tau)
-    J_next[1] += dt
+    J_next[_J.elapsed] += dt
     if done:
-        J_next[0] = 2.0
+        J_next[_J.phase] = 2.0
     return xi_r + e, v_r + e_d, a_r + e_dd, j_r + e_ddd, J_next, np.sqrt(e @ e)
 
 
@@ -163,9 +248,8 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
     a_bar = a_r - K_I * I_ddot
     j_bar = j_r - K_I * I_dddot
     y_bar = gains.K_xi * (xi - xi_bar)                          # ȳ = K_ξ ξ̄̃ (31), (36)
-    y_bar_dot = gains.K_xi * (v - v_bar)
-    M = np.array([model.m1, model.m2, model.m2])
-    p = R @ (M * V)                                             # p = R M V
+    y_bar_dot = gains.K_xi * (v - v_bar)                        # ṽ̄ = ṽ + K_I İ (31), C4
+    p = R @ (model.M_diag * V)                                  # p = R M V
     alpha = alpha_r(model, R, v_bar)                            # (34)
     alpha_dot = alpha_r_rate(model, R, Omega, v_bar, a_bar)
     f_bar = apparent_force(model, gains, p, v_bar, a_bar, y_bar)  # (37)
@@ -202,15 +286,8 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
     else:
         I_next, I_dot_next = I.copy(), I_dot.copy()
     diag = np.zeros(N_DIAG)
-    diag[0:3] = xi - xi_r_true
-    diag[3] = alpha
-    diag[4] = np.sqrt(f_bar @ f_bar)
-    diag[5:8] = Omega_d
-    diag[8:11] = Omega_d_dot
-    diag[14] = T_cmd
-    diag[18:21] = I
-    diag[21] = gamma_err
-    diag[22] = join_offset_norm
+    _diag_outer(diag, xi - xi_r_true, alpha, np.sqrt(f_bar @ f_bar), Omega_d, Omega_d_dot, T_cmd, I,
+                gamma_err, join_offset_norm)
     return T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag
 
 
@@ -220,84 +297,58 @@ def _inner(model, inner, limits, I_Omega, R, V, Omega, T_cmd, Omega_d, Omega_d_d
     Gamma_cmd, Omega_tilde = inner_torque(model, inner, R, V, Omega, Omega_d, Omega_d_dot, I_Omega)
     T, Gamma, flags = saturate(T_cmd, Gamma_cmd, limits)
     I_Omega_next = inner_integrator_step(I_Omega, Omega_tilde, flags, dt, inner.anti_windup)
-    diag[11:14] = Omega_tilde
-    diag[15:18] = Gamma_cmd
+    _diag_inner(diag, Omega_tilde, Gamma_cmd)
     return T, Gamma, flags, I_Omega_next
 
 
 def pack_params(p: ControllerParams) -> np.ndarray:
-    """ControllerParams as one float64 array: numba unboxes an array in well under a µs, a
-    tuple of NamedTuples in tens of µs, which would dominate a control tick."""
-    m, g, i, n, lim, d, j = p.model, p.gains, p.integrator, p.inner, p.limits, p.derivatives, p.join
-    return np.concatenate([
-        [m.m, m.m1, m.m2, m.k_dl1, m.k_dl2, m.k_dq1, m.k_dq2, m.beta_gb], m.J, m.r_G, [m.g],   # 0–14
-        [g.k_p1, g.k_p2], g.K_xi, g.K_I, [g.eta, g.k_u, g.epsilon, g.k_lambda],                 # 15–26
-        [i.I_ddot_max, i.delta_I, i.k_pI, i.k_vI],                                               # 27–30
-        n.K1, n.K2, [float(n.anti_windup)],                                                      # 31–37
-        [lim.thrust_max], lim.torque_max,                                                        # 38–41
-        [float(d.f_p_dot), d.tau, float(p.law == "simple"), float(p.use_integral)],     # 42–45
-        [float(g.sigma_forward), g.omega_max],                                                   # 46–47
-        [float(j.enabled), j.speed, j.ramp, j.tau, j.lead],                                      # 48–52
-    ]).astype(np.float64)
+    """ControllerParams as one float64 array laid out by PARAMS: numba unboxes an array in well
+    under a µs, a tuple of NamedTuples in tens of µs, which would dominate a control tick."""
+    check_model(p.model)
+    return PARAMS.pack(p)
 
 
 @njit(cache=True)
 def _unpack(P):
-    model = ControlModel(P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8:11].copy(),
-                         P[11:14].copy(), P[14])
-    gains = OuterGains(P[15], P[16], P[17:20].copy(), P[20:23].copy(), P[23], P[24], P[25], P[26],
-                       P[46] != 0.0, P[47])
-    integ = IntegratorParams(P[27], P[28], P[29], P[30])
-    inner = InnerGains(P[31:34].copy(), P[34:37].copy(), P[37] != 0.0)
-    limits = Limits(P[38], P[39:42].copy())
-    join = JoinParams(P[48] != 0.0, P[49], P[50], P[51], P[52])
-    return model, gains, integ, inner, limits, join, int(P[42]), P[43], P[44] != 0.0, P[45] != 0.0
+    """The NamedTuples of a packed ControllerParams, and its law and integral flags."""
+    return (read_model(P[_P.model]), read_gains(P[_P.gains]), read_integrator(P[_P.integrator]),
+            read_inner(P[_P.inner]), read_limits(P[_P.limits]), read_derivatives(P[_P.derivatives]),
+            read_join(P[_P.join]), P[_P.law] == LAW_SIMPLE, P[_P.use_integral] != 0.0)
 
 
 @njit(cache=True)
 def _tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
     """Outer and inner loop at one rate in one compiled call (the hot path of campaigns)."""
-    model, gains, integ, inner, limits, join, deriv_mode, tau, simple, use_integral = _unpack(P)
+    model, gains, integ, inner, limits, deriv, join, simple, use_integral = _unpack(P)
+    I, I_dot, u, I_Omega, f_filt, f_primed, J = _unpack_state(S)
     T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(
-        model, gains, integ, limits, deriv_mode, tau, simple, use_integral, join,
-        S[0:3], S[3:6], S[6:9], S[12:15], S[15] != 0.0, S[16:24], xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
-    T, Gamma, flags, I_Omega_next = _inner(model, inner, limits, S[9:12], R, V, Omega, T_cmd,
+        model, gains, integ, limits, deriv.f_p_dot, deriv.tau, simple, use_integral, join,
+        I, I_dot, u, f_filt, f_primed, J, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
+    T, Gamma, flags, I_Omega_next = _inner(model, inner, limits, I_Omega, R, V, Omega, T_cmd,
                                            Omega_d, Omega_d_dot, dt, diag)
-    S_next = np.empty(STATE_SIZE)
-    S_next[0:3] = I_next
-    S_next[3:6] = I_dot_next
-    S_next[6:9] = u_next
-    S_next[9:12] = I_Omega_next
-    S_next[12:15] = f_filt
-    S_next[15] = 1.0
-    S_next[16:24] = J_next
+    S_next = _pack_state(I_next, I_dot_next, u_next, I_Omega_next, f_filt, True, J_next)
     finite = np.isfinite(T) and np.all(np.isfinite(Gamma))
     return T, Gamma, flags, S_next, diag, finite
 
 
 @njit(cache=True)
 def _outer_packed(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
-    model, gains, integ, inner, limits, join, deriv_mode, tau, simple, use_integral = _unpack(P)
+    model, gains, integ, inner, limits, deriv, join, simple, use_integral = _unpack(P)
+    I, I_dot, u, I_Omega, f_filt, f_primed, J = _unpack_state(S)
     T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(
-        model, gains, integ, limits, deriv_mode, tau, simple, use_integral, join,
-        S[0:3], S[3:6], S[6:9], S[12:15], S[15] != 0.0, S[16:24], xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
-    S_next = S.copy()
-    S_next[0:3] = I_next
-    S_next[3:6] = I_dot_next
-    S_next[6:9] = u_next
-    S_next[12:15] = f_filt
-    S_next[15] = 1.0
-    S_next[16:24] = J_next
+        model, gains, integ, limits, deriv.f_p_dot, deriv.tau, simple, use_integral, join,
+        I, I_dot, u, f_filt, f_primed, J, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
+    S_next = _pack_state(I_next, I_dot_next, u_next, I_Omega, f_filt, True, J_next)
     return T_cmd, Omega_d, Omega_d_dot, S_next, diag
 
 
 @njit(cache=True)
 def _inner_packed(P, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
-    model, gains, integ, inner, limits, join, deriv_mode, tau, simple, use_integral = _unpack(P)
-    T, Gamma, flags, I_Omega_next = _inner(model, inner, limits, S[9:12], R, V, Omega, T_cmd,
+    model, gains, integ, inner, limits, deriv, join, simple, use_integral = _unpack(P)
+    T, Gamma, flags, I_Omega_next = _inner(model, inner, limits, S[_S.I_Omega], R, V, Omega, T_cmd,
                                            Omega_d, Omega_d_dot, dt, diag)
     S_next = S.copy()
-    S_next[9:12] = I_Omega_next
+    S_next[_S.I_Omega] = I_Omega_next
     finite = np.isfinite(T) and np.all(np.isfinite(Gamma))
     return T, Gamma, flags, S_next, finite
 
@@ -316,13 +367,14 @@ class TrackingController:
     def __init__(self, params: ControllerParams):
         if params.law not in LAWS:
             raise ValueError(f"unknown control law {params.law!r}: choose one of {', '.join(LAWS)}")
+        _check_kernel_cache()
         self.params = params
         self._P = pack_params(params)
 
     def initial_state(self) -> ControllerState:
         """I_ξ̃ = İ_ξ̃ = 0 (inside the bounds of (29)), u(0) = −e1 (22), I_Ω̃ = 0."""
         x = np.zeros(STATE_SIZE)
-        x[6] = -1.0
+        x[STATE.slice("u")] = (-1.0, 0.0, 0.0)
         return ControllerState(x)
 
     def rejoin(self, state: ControllerState) -> ControllerState:

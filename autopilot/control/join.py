@@ -27,6 +27,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from autopilot.control.layout import Layout
+
 
 class JoinParams(NamedTuple):
     """Options of the join manoeuvre (config table [join])."""
@@ -36,6 +38,16 @@ class JoinParams(NamedTuple):
     ramp: float = 5.0        # s, time of each smooth ramp of the closing speed
     tau: float = 3.0         # s, time constant of the initial-velocity blend w(t)
     lead: float = 0.5        # m/s, c: initial speed of ξ_v ahead of the vehicle along r₁
+
+
+_P = Layout.of(JoinParams).indices()
+
+
+@njit(cache=True)
+def read_join(B):
+    """The JoinParams packed in the block B (PARAMS' "join" block)."""
+    return JoinParams(enabled=B[_P.enabled] != 0.0, speed=B[_P.speed], ramp=B[_P.ramp], tau=B[_P.tau],
+                      lead=B[_P.lead])
 
 
 TAU_SPAN = 15.0

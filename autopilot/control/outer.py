@@ -3,7 +3,9 @@
 Each function is one equation (or a small group) of the paper, in its symbols, for the
 augmented variables of Section III-C: the caller passes ξ̄_r, v̄_r, ... of (30); with the
 integrator off they equal ξ_r, v_r, ... and the formulas are those of Section III-B.
-NOTES.md fixes: the sign of the β_dq term in T_p (11)/(35), and −β_dl p (not P) in f_p.
+Corrections to the printed paper (docs/controller.md): C1, the sign of the β_dq term in T_p
+(11)/(13)/(35); C2, −β_dl p (not P) in f_p. The model's derived quantities (m12, β_dl, β_dq,
+the diagonals of M̂, K̂_dl, K̂_dq) are fields of ControlModel, computed once by control_model.
 """
 
 from __future__ import annotations
@@ -68,9 +70,7 @@ def position_feedback_rate(K_xi, y, y_dot, eta):
 @njit(cache=True)
 def drag_force(model, V):
     """F_d(V) = −K̂_dl V − |V| K̂_dq V (control model, diagonal, axisymmetric)."""
-    k_dl = np.array([model.k_dl1, model.k_dl2, model.k_dl2])
-    k_dq = np.array([model.k_dq1, model.k_dq2, model.k_dq2])
-    return -k_dl * V - norm(V) * k_dq * V
+    return -model.K_dl * V - norm(V) * model.K_dq * V
 
 
 @njit(cache=True)
@@ -86,23 +86,21 @@ def momentum_rate(model, R, V, thrust):
 @njit(cache=True)
 def alpha_r(model, R, v_bar):
     """α_r = m12 e1ᵀ Rᵀ v̄_r (34)."""
-    return (model.m1 - model.m2) * (R[:, 0] @ v_bar)
+    return model.m12 * (R[:, 0] @ v_bar)
 
 
 @njit(cache=True)
 def alpha_r_rate(model, R, Omega, v_bar, a_bar):
     """α̇_r = m12 e1ᵀ (Rᵀv̄_r × Ω + Rᵀ v̄̇_r), from Ṙᵀ = −Ω× Rᵀ."""
     w = R.T @ v_bar
-    return (model.m1 - model.m2) * (w[1] * Omega[2] - w[2] * Omega[1] + R[:, 0] @ a_bar)
+    return model.m12 * (w[1] * Omega[2] - w[2] * Omega[1] + R[:, 0] @ a_bar)
 
 
 @njit(cache=True)
 def apparent_force(model, gains, p, v_bar, a_bar, y_bar):
     """f̄_p of (37) built on f_p of (35) (inertial frame)."""
     m2 = model.m2
-    beta_dl = model.k_dl2 / m2
-    beta_dq = model.k_dq2 / m2
-    f_p = -beta_dl * p - beta_dq * norm(v_bar) * p - m2 * a_bar          # (35)
+    f_p = -model.beta_dl * p - model.beta_dq * norm(v_bar) * p - m2 * a_bar   # (35), C2
     f_p[2] += model.beta_gb
     return f_p + gains.k_p1 * (p - m2 * v_bar) + position_feedback(gains.K_xi, y_bar, gains.eta) / m2  # (37)
 
@@ -111,30 +109,26 @@ def apparent_force(model, gains, p, v_bar, a_bar, y_bar):
 def apparent_force_rate(model, gains, p, p_dot, v_bar, a_bar, j_bar, y_bar, y_bar_dot):
     """ḟ̄_p, term by term from (35)/(37), with ṗ from the control model (4a)."""
     m2 = model.m2
-    beta_dl = model.k_dl2 / m2
-    beta_dq = model.k_dq2 / m2
     speed = max(norm(v_bar), _TINY)
     speed_dot = (v_bar @ a_bar) / speed
-    f_p_dot = -beta_dl * p_dot - beta_dq * (speed_dot * p + speed * p_dot) - m2 * j_bar
+    f_p_dot = -model.beta_dl * p_dot - model.beta_dq * (speed_dot * p + speed * p_dot) - m2 * j_bar
     return (f_p_dot + gains.k_p1 * (p_dot - m2 * a_bar)
             + position_feedback_rate(gains.K_xi, y_bar, y_bar_dot, gains.eta) / m2)
 
 
 @njit(cache=True)
 def thrust_command(model, gains, R, V, f_bar, alpha, alpha_dot, v_bar, y_bar):
-    """T from T̃_p = −e1ᵀRᵀf̄_p (25), unwinding (37), (35) (sign of NOTES.md 1) and T̄ of (5)."""
-    m1, m2 = model.m1, model.m2
-    m12 = m1 - m2
-    beta_dq = model.k_dq2 / m2
+    """T from T̃_p = −e1ᵀRᵀf̄_p (25), unwinding (37), (35) with correction C1, and T̄ of (5)."""
+    m1, m2, m12 = model.m1, model.m2, model.m12
     T_tilde_p = -(R[:, 0] @ f_bar)                                        # (25)
     P_tilde_1 = m1 * (V[0] - R[:, 0] @ v_bar)                             # (31): P̃ = M Ṽ
     fb = position_feedback(gains.K_xi, y_bar, gains.eta)
     T_p = (T_tilde_p + gains.k_p1 * alpha - gains.k_p2 * P_tilde_1
            + m12 / (m1 * m2) * (R[:, 0] @ fb))                            # (37)
     speed = norm(V)
-    T_bar = T_p + alpha_dot + beta_dq * (speed - norm(v_bar)) * alpha     # (35), NOTES.md 1
-    return (T_bar + (model.k_dl1 - m1 * model.k_dl2 / m2) * V[0]
-            + (model.k_dq1 - m1 * model.k_dq2 / m2) * speed * V[0])       # (5)
+    T_bar = T_p + alpha_dot + model.beta_dq * (speed - norm(v_bar)) * alpha   # (35), C1
+    return (T_bar + (model.k_dl1 - m1 * model.beta_dl) * V[0]
+            + (model.k_dq1 - m1 * model.beta_dq) * speed * V[0])          # (5)
 
 
 @njit(cache=True)

@@ -1,7 +1,10 @@
 """Typed parameter sets of the control laws (pure data; loaded from TOML in autopilot.config).
 
 They are NamedTuples so the numba-compiled laws can read them field by field
-(`g.k_p1`), which keeps the law's code in the paper's symbols at native speed.
+(`g.k_p1`), which keeps the law's code in the paper's symbols at native speed. The compiled
+tick receives them packed in one float64 array laid out by PARAMS (autopilot.control.layout),
+which is built from these classes' own fields; the `read_*` kernels below rebuild each one
+from its block of that array.
 """
 
 from __future__ import annotations
@@ -9,20 +12,26 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from autopilot.control.join import JoinParams
+from autopilot.control.layout import Layout
+
+LAWS = ("proposed", "simple")
+LAW_SIMPLE = LAWS.index("simple")
 
 
 class ControlModel(NamedTuple):
     """The control model's estimates (Section IV): axisymmetric, diagonal, no current.
 
-    m1 = m + m̂_a1, m2 = m + m̂_a2, m12 = m1 − m2 (< 0 for a slender body), β_dl = k̂_dl2/m2,
-    β_dq = k̂_dq2/m2 (5).
+    Build it with `control_model(...)`, which computes the derived fields once:
+    m12 = m1 − m2 (< 0 for a slender body), β_dl = k̂_dl2/m2, β_dq = k̂_dq2/m2 (5), and the
+    diagonals of M̂, K̂_dl and K̂_dq.
     """
 
     m: float              # kg
-    m1: float             # kg
-    m2: float             # kg
+    m1: float             # kg, m + m̂_a1
+    m2: float             # kg, m + m̂_a2
     k_dl1: float          # kg/s
     k_dl2: float          # kg/s
     k_dq1: float          # kg/m
@@ -31,26 +40,42 @@ class ControlModel(NamedTuple):
     J: np.ndarray         # kg·m², diagonal of Ĵ = Ĵ0 + Ĵa
     r_G: np.ndarray       # m, r̂_G for Γ̂_g (zero: the paper gives none)
     g: float              # m/s²
+    m12: float            # kg, m1 − m2
+    beta_dl: float        # 1/s, k̂_dl2/m2
+    beta_dq: float        # 1/m, k̂_dq2/m2
+    M_diag: np.ndarray    # kg, diagonal of M̂ = [m1, m2, m2]
+    K_dl: np.ndarray      # kg/s, diagonal of K̂_dl = [k_dl1, k_dl2, k_dl2]
+    K_dq: np.ndarray      # kg/m, diagonal of K̂_dq = [k_dq1, k_dq2, k_dq2]
 
-    @property
-    def m12(self) -> float:
-        return self.m1 - self.m2
 
-    @property
-    def beta_dl(self) -> float:
-        return self.k_dl2 / self.m2
+BASE_MODEL_FIELDS = ControlModel._fields[:ControlModel._fields.index("m12")]
+"""The estimates themselves; the fields after them are derived by control_model."""
 
-    @property
-    def beta_dq(self) -> float:
-        return self.k_dq2 / self.m2
 
-    @property
-    def M_diag(self) -> np.ndarray:
-        return np.array([self.m1, self.m2, self.m2])
+def control_model(m: float, m1: float, m2: float, k_dl1: float, k_dl2: float, k_dq1: float,
+                  k_dq2: float, beta_gb: float, J, r_G, g: float) -> ControlModel:
+    """The ControlModel of these estimates, with its derived quantities computed here, once."""
+    return ControlModel(m=m, m1=m1, m2=m2, k_dl1=k_dl1, k_dl2=k_dl2, k_dq1=k_dq1, k_dq2=k_dq2,
+                        beta_gb=beta_gb, J=np.array(J, dtype=np.float64),
+                        r_G=np.array(r_G, dtype=np.float64), g=g,
+                        m12=m1 - m2, beta_dl=k_dl2 / m2, beta_dq=k_dq2 / m2,
+                        M_diag=np.array([m1, m2, m2]), K_dl=np.array([k_dl1, k_dl2, k_dl2]),
+                        K_dq=np.array([k_dq1, k_dq2, k_dq2]))
+
+
+def check_model(model: ControlModel) -> None:
+    """Raise ValueError if the derived fields disagree with the estimates (a `_replace` of an
+    estimate does not recompute them)."""
+    fresh = control_model(**{k: getattr(model, k) for k in BASE_MODEL_FIELDS})
+    for name in ControlModel._fields:
+        if not np.array_equal(getattr(model, name), getattr(fresh, name)):
+            raise ValueError(f"ControlModel.{name} = {getattr(model, name)!r} does not follow from the "
+                             f"estimates (expected {getattr(fresh, name)!r}): build the model with "
+                             f"control_model(...), not _replace")
 
 
 class OuterGains(NamedTuple):
-    """Gains of the outer loop, eq. (39), plus k_λ on the roll term (NOTES.md)."""
+    """Gains of the outer loop, eq. (39), plus k_λ on the roll term (a choice: docs/controller.md)."""
 
     k_p1: float           # 1/s
     k_p2: float           # 1/s
@@ -104,7 +129,7 @@ class DerivativeOptions(NamedTuple):
 
 
 class ControllerParams(NamedTuple):
-    """Everything one controller instance needs; `law` is "proposed" or "simple"."""
+    """Everything one controller instance needs; `law` is one of LAWS."""
 
     model: ControlModel
     gains: OuterGains
@@ -115,3 +140,52 @@ class ControllerParams(NamedTuple):
     law: str = "proposed"
     use_integral: bool = True
     join: JoinParams = JoinParams()
+
+
+PARAMS = Layout.of(ControllerParams, choices={"law": LAWS})
+"""The packed ControllerParams of the compiled tick: its fields in order, nested tuples inline."""
+
+_M = Layout.of(ControlModel).indices()
+_G = Layout.of(OuterGains).indices()
+_I = Layout.of(IntegratorParams).indices()
+_N = Layout.of(InnerGains).indices()
+_L = Layout.of(Limits).indices()
+_D = Layout.of(DerivativeOptions).indices()
+
+
+@njit(cache=True)
+def read_model(B):
+    """The ControlModel packed in the block B (PARAMS' "model" block or the baseline's)."""
+    return ControlModel(m=B[_M.m], m1=B[_M.m1], m2=B[_M.m2], k_dl1=B[_M.k_dl1], k_dl2=B[_M.k_dl2],
+                        k_dq1=B[_M.k_dq1], k_dq2=B[_M.k_dq2], beta_gb=B[_M.beta_gb],
+                        J=B[_M.J].copy(), r_G=B[_M.r_G].copy(), g=B[_M.g], m12=B[_M.m12],
+                        beta_dl=B[_M.beta_dl], beta_dq=B[_M.beta_dq], M_diag=B[_M.M_diag].copy(),
+                        K_dl=B[_M.K_dl].copy(), K_dq=B[_M.K_dq].copy())
+
+
+@njit(cache=True)
+def read_gains(B):
+    return OuterGains(k_p1=B[_G.k_p1], k_p2=B[_G.k_p2], K_xi=B[_G.K_xi].copy(), K_I=B[_G.K_I].copy(),
+                      eta=B[_G.eta], k_u=B[_G.k_u], epsilon=B[_G.epsilon], k_lambda=B[_G.k_lambda],
+                      sigma_forward=B[_G.sigma_forward] != 0.0, omega_max=B[_G.omega_max])
+
+
+@njit(cache=True)
+def read_integrator(B):
+    return IntegratorParams(I_ddot_max=B[_I.I_ddot_max], delta_I=B[_I.delta_I], k_pI=B[_I.k_pI],
+                            k_vI=B[_I.k_vI])
+
+
+@njit(cache=True)
+def read_inner(B):
+    return InnerGains(K1=B[_N.K1].copy(), K2=B[_N.K2].copy(), anti_windup=B[_N.anti_windup] != 0.0)
+
+
+@njit(cache=True)
+def read_limits(B):
+    return Limits(thrust_max=B[_L.thrust_max], torque_max=B[_L.torque_max].copy())
+
+
+@njit(cache=True)
+def read_derivatives(B):
+    return DerivativeOptions(f_p_dot=int(B[_D.f_p_dot]), tau=B[_D.tau])
