@@ -33,8 +33,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from autopilot.control.controller import N_DIAG, ActuatorCommand, Diagnostics, Measurement
-from autopilot.control.params import ControlModel, Limits
+from autopilot.control.controller import DIAG, N_DIAG, ActuatorCommand, Diagnostics, Measurement
+from autopilot.control.layout import Layout, check_compiled, fingerprint
+from autopilot.control.params import ControlModel, Limits, check_model, read_limits, read_model
 from autopilot.control.reference import ReferenceSample
 from autopilot.control.saturation import saturate
 
@@ -74,18 +75,70 @@ class BaselineParams(NamedTuple):
     limits: Limits
 
 
-N_STATE = 6
-"""State: ∫ũ (m) | ∫e_θ (rad·s) | ∫e_ψ (rad·s) | β_c filtered (rad) | α_c filtered (rad) | primed."""
+BASELINE_PARAMS = Layout.of(BaselineParams)
+"""The packed BaselineParams of the compiled tick, from the NamedTuples' own fields."""
+
+BASELINE_STATE = Layout([
+    ("I_u", 1, "m"),                   # ∫ũ dt
+    ("I_theta", 1, "rad·s"),           # ∫e_θ dt
+    ("I_psi", 1, "rad·s"),             # ∫e_ψ dt
+    ("beta_c", 1, "rad"),              # crab angle, low-passed
+    ("alpha_c", 1, "rad"),             # angle of attack over ground, low-passed
+    ("primed", 1, ""),                 # 1 after the first tick
+])
+"""BaselineState.x."""
+N_STATE = BASELINE_STATE.size
+
+_P = BASELINE_PARAMS.indices()
+_G = Layout.of(BaselineGains).indices()
+_S = BASELINE_STATE.indices()
+_D = DIAG.indices()
+_OMEGA_D_Y = DIAG.column("Omega_d_y")
+_OMEGA_D_Z = DIAG.column("Omega_d_z")
+_LAYOUTS = fingerprint(BASELINE_PARAMS, BASELINE_STATE, DIAG)
 
 
 def pack_baseline(p: BaselineParams) -> np.ndarray:
-    """BaselineParams as one float64 array (one cheap argument for the compiled tick)."""
-    m, g, lim = p.model, p.gains, p.limits
-    return np.concatenate([
-        [m.m1, m.m2, m.k_dl1, m.k_dq1], m.J,                                  # 0–6
-        [float(v) for v in g],                                                # 7–28
-        [lim.thrust_max], lim.torque_max,                                     # 29–32
-    ]).astype(np.float64)
+    """BaselineParams as one float64 array laid out by BASELINE_PARAMS (one cheap argument for
+    the compiled tick)."""
+    check_model(p.model)
+    return BASELINE_PARAMS.pack(p)
+
+
+@njit(cache=True)
+def read_baseline_gains(B):
+    """The BaselineGains packed in the block B."""
+    return BaselineGains(
+        U_a=B[_G.U_a], Delta=B[_G.Delta], speed_max=B[_G.speed_max], k_pu=B[_G.k_pu],
+        k_iu=B[_G.k_iu], I_u_max=B[_G.I_u_max], omega_psi=B[_G.omega_psi], zeta_psi=B[_G.zeta_psi],
+        k_ipsi=B[_G.k_ipsi], I_psi_max=B[_G.I_psi_max], zone_psi=B[_G.zone_psi],
+        omega_theta=B[_G.omega_theta], zeta_theta=B[_G.zeta_theta], k_itheta=B[_G.k_itheta],
+        I_theta_max=B[_G.I_theta_max], zone_theta=B[_G.zone_theta], theta_max=B[_G.theta_max],
+        omega_phi=B[_G.omega_phi], zeta_phi=B[_G.zeta_phi], tau_drift=B[_G.tau_drift],
+        drift_max=B[_G.drift_max], munk_feedforward=B[_G.munk_feedforward] != 0.0)
+
+
+@njit(cache=True)
+def _unpack_baseline(P):
+    return read_model(P[_P.model]), read_baseline_gains(P[_P.gains]), read_limits(P[_P.limits])
+
+
+@njit(cache=True)
+def _compiled_layouts():
+    """The layouts fingerprint this file's cached kernels were compiled with."""
+    return _LAYOUTS
+
+
+_checked = False
+
+
+def _check_kernel_cache() -> None:
+    """Once per process: the cached kernels index BASELINE_PARAMS, BASELINE_STATE and DIAG as
+    declared now."""
+    global _checked
+    if not _checked:
+        check_compiled(_compiled_layouts(), _LAYOUTS, __file__)
+        _checked = True
 
 
 @njit(cache=True)
@@ -110,22 +163,15 @@ def _integrate_protected(I, e, flag, dt, limit, zone):
     return _clamp(I + e * dt, -limit, limit)
 
 
-_N_FILLED = 18
-"""The leading DIAG_FIELDS the baseline fills (ξ̃ … Γ_cmd); the wrapper pads to N_DIAG, so the
-compiled tick does not depend on the length of DIAG_FIELDS (numba caches it as a constant)."""
-
-
 @njit(cache=True)
 def _baseline_tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
     """One tick of the conventional autopilot; returns (T, Γ, flags, S_next, diag)."""
-    m1, m2, k_dl1, k_dq1 = P[0], P[1], P[2], P[3]
-    J = P[4:7]
-    (U_a, Delta, speed_max, k_pu, k_iu, I_u_max, w_psi, z_psi, ki_psi, I_psi_max, zone_psi,
-     w_th, z_th, ki_th, I_th_max, zone_th, theta_max, w_phi, z_phi, tau_drift, drift_max,
-     munk) = (P[7], P[8], P[9], P[10], P[11], P[12], P[13], P[14], P[15], P[16], P[17], P[18],
-              P[19], P[20], P[21], P[22], P[23], P[24], P[25], P[26], P[27], P[28])
-    torque_max = P[30:33].copy()
-    limits = Limits(P[29], torque_max)
+    model, g, limits = _unpack_baseline(P)
+    m1, m2, k_dl1, k_dq1, J = model.m1, model.m2, model.k_dl1, model.k_dq1, model.J
+    U_a, Delta, speed_max, theta_max = g.U_a, g.Delta, g.speed_max, g.theta_max
+    w_psi, z_psi, ki_psi = g.omega_psi, g.zeta_psi, g.k_ipsi
+    w_th, z_th, ki_th = g.omega_theta, g.zeta_theta, g.k_itheta
+    w_phi, z_phi = g.omega_phi, g.zeta_phi
 
     # attitude (ZYX Euler angles of R) and velocity over ground
     phi = math.atan2(R[2, 1], R[2, 2])
@@ -145,11 +191,11 @@ def _baseline_tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
     # measured drift angles (crab β_c = χ − ψ, angle of attack α_c = θ − γ), low-passed;
     # they are only meaningful while the vehicle moves
     vh = math.hypot(v[0], v[1])
-    beta_f, alpha_f = S[3], S[4]
-    a = 1.0 - math.exp(-dt / tau_drift)
+    beta_f, alpha_f = S[_S.beta_c], S[_S.alpha_c]
+    a = 1.0 - math.exp(-dt / g.tau_drift)
     if vh > 0.3:
-        beta = _clamp(_wrap(math.atan2(v[1], v[0]) - psi), -drift_max, drift_max)
-        alpha = _clamp(theta - math.atan2(-v[2], vh), -drift_max, drift_max)
+        beta = _clamp(_wrap(math.atan2(v[1], v[0]) - psi), -g.drift_max, g.drift_max)
+        alpha = _clamp(theta - math.atan2(-v[2], vh), -g.drift_max, g.drift_max)
     else:
         beta, alpha = 0.0, 0.0
     beta_f = beta_f + a * (beta - beta_f)
@@ -163,38 +209,38 @@ def _baseline_tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
     # speed: PI on the speed over ground |v| (what the guidance commands; the surge speed
     # alone would miss the crab angle's share) with a drag feed-forward
     e_u = speed_d - math.sqrt(v @ v)
-    T_cmd = k_dl1 * speed_d + k_dq1 * speed_d * speed_d + m1 * (k_pu * e_u + k_iu * S[0])
+    T_cmd = k_dl1 * speed_d + k_dq1 * speed_d * speed_d + m1 * (g.k_pu * e_u + g.k_iu * S[_S.I_u])
     # attitude: PID on yaw and pitch, PD on roll, derivative on the measured rates
     e_psi = _wrap(psi_d - psi)
     e_th = theta_d - theta
     Gamma = np.empty(3)
     Gamma[0] = J[0] * (-w_phi * w_phi * phi - 2.0 * z_phi * w_phi * Omega[0])
-    Gamma[1] = J[1] * (w_th * w_th * (e_th + ki_th * S[1]) - 2.0 * z_th * w_th * Omega[1])
-    Gamma[2] = J[2] * (w_psi * w_psi * (e_psi + ki_psi * S[2]) + 2.0 * z_psi * w_psi * (r_d - Omega[2]))
-    if munk != 0.0:
+    Gamma[1] = J[1] * (w_th * w_th * (e_th + ki_th * S[_S.I_theta]) - 2.0 * z_th * w_th * Omega[1])
+    Gamma[2] = J[2] * (w_psi * w_psi * (e_psi + ki_psi * S[_S.I_psi]) + 2.0 * z_psi * w_psi * (r_d - Omega[2]))
+    if g.munk_feedforward:
         # −(M̂V) × V on the pitch and yaw axes, M̂ = diag(m1, m2, m2) (as in (14))
         Gamma[1] -= (m2 * V[2] * V[0] - m1 * V[0] * V[2])
         Gamma[2] -= (m1 * V[0] * V[1] - m2 * V[1] * V[0])
     T, Gamma_sat, flags = saturate(T_cmd, Gamma, limits)
 
-    S_next = np.empty(6)
-    S_next[0] = _integrate_protected(S[0], e_u, flags[0], dt, I_u_max, 1e9)
-    S_next[1] = _integrate_protected(S[1], e_th, flags[2], dt, I_th_max, zone_th)
-    S_next[2] = _integrate_protected(S[2], e_psi, flags[3], dt, I_psi_max, zone_psi)
-    S_next[3] = beta_f
-    S_next[4] = alpha_f
-    S_next[5] = 1.0
-    diag = np.full(_N_FILLED, np.nan)       # NaN: a quantity the baseline does not have
-    diag[0:3] = -e                       # ξ̃ = ξ − ξ_r
-    diag[6] = (theta_d - theta) * w_th   # a rate demand of the pitch loop, for the logs
-    diag[7] = r_d
-    diag[14] = T_cmd
-    diag[15:18] = Gamma
+    S_next = np.empty(N_STATE)
+    S_next[_S.I_u] = _integrate_protected(S[_S.I_u], e_u, flags[0], dt, g.I_u_max, 1e9)
+    S_next[_S.I_theta] = _integrate_protected(S[_S.I_theta], e_th, flags[2], dt, g.I_theta_max, g.zone_theta)
+    S_next[_S.I_psi] = _integrate_protected(S[_S.I_psi], e_psi, flags[3], dt, g.I_psi_max, g.zone_psi)
+    S_next[_S.beta_c] = beta_f
+    S_next[_S.alpha_c] = alpha_f
+    S_next[_S.primed] = 1.0
+    diag = np.full(N_DIAG, np.nan)          # NaN: a quantity the baseline does not have
+    diag[_D.xi_tilde] = -e                  # ξ̃ = ξ − ξ_r
+    diag[_OMEGA_D_Y] = (theta_d - theta) * w_th   # a rate demand of the pitch loop, for the logs
+    diag[_OMEGA_D_Z] = r_d
+    diag[_D.T_cmd] = T_cmd
+    diag[_D.Gamma_cmd] = Gamma
     return T, Gamma_sat, flags, S_next, diag
 
 
 class BaselineState(NamedTuple):
-    """Integrators and filters of the baseline, outside the object (see N_STATE)."""
+    """Integrators and filters of the baseline, outside the object, laid out by BASELINE_STATE."""
 
     x: np.ndarray
 
@@ -209,6 +255,7 @@ class BaselineController:
         for name in ("U_a", "Delta", "speed_max", "omega_psi", "omega_theta", "omega_phi", "tau_drift"):
             if not getattr(g, name) > 0:
                 raise ValueError(f"baseline gain {name} must be > 0, got {getattr(g, name)!r}")
+        _check_kernel_cache()
         self.params = params
         self._P = pack_baseline(params)
 
@@ -222,6 +269,4 @@ class BaselineController:
                                                   meas.Omega, ref.xi, ref.v, ref.a, dt)
         if not (math.isfinite(T) and np.all(np.isfinite(Gamma))):
             raise FloatingPointError("baseline controller produced a non-finite command")
-        full = np.full(N_DIAG, np.nan)
-        full[:_N_FILLED] = diag
-        return ActuatorCommand(T, Gamma, flags), BaselineState(S), Diagnostics(full)
+        return ActuatorCommand(T, Gamma, flags), BaselineState(S), Diagnostics(diag)
