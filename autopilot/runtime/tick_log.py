@@ -12,22 +12,31 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.control.controller import DIAG_FIELDS
+from autopilot.control.controller import DIAG
+from autopilot.control.layout import Field, Layout
 
 MAGIC = b"AUVLOG 1\n"
 
-COLUMNS: tuple[tuple[str, str], ...] = (
-    ("t", "s"), ("x", "m"), ("y", "m"), ("z", "m"),
-    ("x_r", "m"), ("y_r", "m"), ("z_r", "m"),
-    ("qw", ""), ("qx", ""), ("qy", ""), ("qz", ""),
-    ("u", "m/s"), ("v", "m/s"), ("w", "m/s"),
-    ("p", "rad/s"), ("q", "rad/s"), ("r", "rad/s"),
-    ("thrust", "N"), ("tau_x", "N·m"), ("tau_y", "N·m"), ("tau_z", "N·m"),
-    ("sat_thrust", ""), ("sat_x", ""), ("sat_y", ""), ("sat_z", ""),
-    ("active", ""), ("failsafe", ""),
-    ("work_us", "µs"), ("late_us", "µs"), ("overruns", ""), ("missed", ""),
-    ("lost", ""), ("duplicate", ""), ("out_of_order", ""), ("invalid", ""),
-) + tuple((name, "") for name in DIAG_FIELDS)
+ROW = Layout([
+    Field("t", 1, "s"),                                          # vehicle time of the state frame
+    Field("xi", 3, "m", columns=("x", "y", "z")),                # ξ, NED
+    Field("xi_r", 3, "m", columns=("x_r", "y_r", "z_r")),        # ξ_r of this tick
+    Field("q", 4, "", columns=("qw", "qx", "qy", "qz")),         # body→NED
+    Field("V", 3, "m/s", columns=("u", "v", "w")),               # body, over ground
+    Field("Omega", 3, "rad/s", columns=("p", "q", "r")),
+    Field("thrust", 1, "N"),                                     # applied
+    Field("torque", 3, "N·m", columns=("tau_x", "tau_y", "tau_z")),  # applied
+    Field("flags", 4, "", columns=("sat_thrust", "sat_x", "sat_y", "sat_z")),
+    Field("active", 1), Field("failsafe", 1),                    # FAILSAFE_CODES
+    Field("work_us", 1, "µs"), Field("late_us", 1, "µs"),
+    Field("overruns", 1), Field("missed", 1),
+    Field("frames", 4, "", columns=("lost", "duplicate", "out_of_order", "invalid")),
+    Field("diag", DIAG.size, DIAG.units, columns=DIAG.columns),  # Diagnostics.values
+])
+"""One row of the log: writers fill `row[ROW.slice("xi")] = ...`; docs/logs.md lists the columns."""
+
+COLUMNS: tuple[tuple[str, str], ...] = tuple(zip(ROW.columns, ROW.units))
+"""(name, unit) of each column, in file order."""
 
 FAILSAFE_CODES = {"none": 0, "stale_state": 1, "link_lost": 2, "controller": 3}
 
@@ -41,13 +50,13 @@ class TickLogWriter:
         self._f = open(self.path, "wb")
         header = {"columns": [c for c, _ in COLUMNS], "units": [u for _, u in COLUMNS], "meta": meta}
         self._f.write(MAGIC + json.dumps(header).encode() + b"\n")
-        self._row = np.zeros(len(COLUMNS))
+        self._row = np.zeros(ROW.size)
         self._n = 0
         self._flush_every = flush_every
 
     @property
     def row(self) -> np.ndarray:
-        """The buffer of the next row, filled in place by the caller."""
+        """The buffer of the next row (laid out by ROW), filled in place by the caller."""
         return self._row
 
     def commit(self) -> None:
