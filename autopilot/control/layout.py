@@ -23,7 +23,6 @@ import zlib
 from collections import namedtuple
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -270,8 +269,9 @@ def check_compiled(compiled: int, expected: int, module_file: str) -> None:
     in another file (params.py's NamedTuples, say) can change under it, and the stale kernel
     would read the arrays at the old offsets."""
     if compiled != expected:
-        path = Path(module_file)
+        folder, _, name = module_file.replace("\\", "/").rpartition("/")
+        stem = name.rsplit(".", 1)[0]
         raise StaleKernelCache(
-            f"numba's cache of {path.name} was compiled for other packed layouts (a field was "
-            f"added, removed or moved in another file); delete {path.parent / '__pycache__'}/"
-            f"{path.stem}.*.nbi and .nbc and run again")
+            f"numba's cache of {name} was compiled for other packed layouts (a field was added, "
+            f"removed or moved in another file): delete {folder}/__pycache__/{stem}.*.nbi and "
+            f".nbc and run again")
