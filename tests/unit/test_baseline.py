@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.control.baseline import BaselineController, _integrate_protected
+from autopilot.control.baseline import BASELINE_STATE, BaselineController, _integrate_protected
 from autopilot.control.controller import Measurement
 from autopilot.config.profiles import load_profile
 from autopilot.control.reference import ReferenceSample
@@ -84,13 +84,14 @@ def test_yaw_integrator_stops_growing_while_the_torque_saturates_outward():
     for _ in range(200):
         cmd, state, _ = c.step(state, m, straight_ref(), DT)
     assert cmd.flags[3] == 1 and cmd.torque[2] == PARAMS.limits.torque_max[2]
-    assert state.x[2] == 0.0, f"∫e_ψ must not wind up while Γ3 is saturated, got {state.x[2]}"
+    I_psi = BASELINE_STATE.index("I_psi")
+    assert state.x[I_psi] == 0.0, f"∫e_ψ must not wind up while Γ3 is saturated, got {state.x[I_psi]}"
     # a small error inside the zone integrates
     m = meas(rpy=(0.0, 0.0, math.radians(-2)))
     state = c.initial_state()
     for _ in range(100):
         cmd, state, _ = c.step(state, m, straight_ref(), DT)
-    assert state.x[2] > 0.0 and cmd.flags[3] == 0
+    assert state.x[I_psi] > 0.0 and cmd.flags[3] == 0
 
 
 def test_protected_integrator_rules():

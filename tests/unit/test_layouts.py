@@ -195,13 +195,17 @@ def test_state_round_trips_through_the_compiled_readers_and_writers():
 def test_state_properties_and_the_join_block_read_the_layout():
     x = 10.25 + 1.5 * np.arange(STATE.size)
     s = ControllerState(x)
-    np.testing.assert_array_equal(s.I, x[0:3])           # the documented order of the state
-    np.testing.assert_array_equal(s.u, x[6:9])
-    np.testing.assert_array_equal(s.f_filt, x[12:15])
-    assert JOIN_STATE == slice(16, 24) and s.join_phase == int(x[16])
+    I, I_dot, u, I_Omega, f_filt, _, J = controller._unpack_state(x)     # what the kernels read
+    for name, want in (("I", I), ("I_dot", I_dot), ("u", u), ("I_Omega", I_Omega), ("f_filt", f_filt)):
+        np.testing.assert_array_equal(getattr(s, name), want, err_msg=name)
+    assert s.join_phase == int(J[controller.JOIN.index("phase")])
     c = TrackingController(CONFIG)
-    r = c.rejoin(s).x
-    assert np.all(r[JOIN_STATE] == 0.0) and np.array_equal(np.delete(r, np.arange(16, 24)), x[:16])
+    before, after = STATE.unpack(x), STATE.unpack(c.rejoin(s).x)
+    for name in before:
+        if name == "join":
+            assert all(np.all(v == 0.0) for v in after["join"].values())
+        else:
+            np.testing.assert_array_equal(after[name], before[name], err_msg=name)
     np.testing.assert_array_equal(c.initial_state().u, [-1.0, 0.0, 0.0])
 
 
