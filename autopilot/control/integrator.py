@@ -1,9 +1,10 @@
 """The bounded nonlinear second-order integrator of the position error, eq. (29).
 
-    Ï = −2 k_vI İ + sat_{Ï_max/2}( k_pI (−I + sat_{δ_I}(I + ξ̃)) )        (29), NOTES.md 4
+    Ï = −2 k_vI İ + sat_{Ï_max/2}( k_pI (−I + sat_{δ_I}(I + ξ̃)) )        (29)
 
-Saturations act on the vector norm. Ultimately |İ| ≤ Ï_max/(4 k_vI) and |Ï| ≤ Ï_max
-(NOTES.md 5). The third derivative I⃛ is exact (given ξ̃̇) so that the augmented reference
+with correction C4 (docs/controller.md): the left side is Ï, the damping −2 k_vI İ.
+Saturations act on the vector norm. Ultimately |İ| ≤ Ï_max/(4 k_vI) (correction C6) and
+|Ï| ≤ Ï_max. The third derivative I⃛ is exact (given ξ̃̇) so that the augmented reference
 (30) and its derivatives stay analytic.
 """
 
@@ -57,7 +58,7 @@ def integrator_step(I, I_dot, I_ddot, dt):
 
 
 def ultimate_bounds(p) -> tuple[float, float, float]:
-    """Ultimate bounds of |I|, |İ|, |Ï| as stated with (29) (|İ| corrected per NOTES.md 5)."""
+    """Ultimate bounds of |I|, |İ|, |Ï| as stated with (29), |İ| with correction C6 (docs/controller.md)."""
     return (p.delta_I + p.I_ddot_max / (2.0 * p.k_vI ** 2),
             p.I_ddot_max / (4.0 * p.k_vI),
             p.I_ddot_max)
