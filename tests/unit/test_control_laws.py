@@ -5,6 +5,9 @@ one step. No sockets, no clocks."""
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -450,3 +453,25 @@ def test_outer_then_inner_is_step(case):
     assert saturated > 50, f"{case}: only {saturated} of 300 ticks saturated; the flight should exercise the limits"
     assert np.any(s_step.I != 0.0) == params.use_integral
     assert (joined > 0) == params.join.enabled
+
+
+# -- the corrections table of docs/controller.md -----------------------------------------------
+def test_each_correction_cited_in_the_code_is_numbered_in_the_docs_with_an_existing_test():
+    root = Path(__file__).resolve().parents[2]
+    rows = re.findall(r"^\| (C\d+) \|(.*)$", (root / "docs" / "controller.md").read_text(), re.M)
+    numbers = [n for n, _ in rows]
+    assert numbers == [f"C{i}" for i in range(1, len(rows) + 1)], numbers
+    tests = "\n".join(p.read_text() for p in (root / "tests").rglob("test_*.py"))
+    for number, row in rows:
+        named = re.findall(r"`(?:[\w/.]+::)?(test_\w+)`", row)
+        assert named or "the same" in row, f"{number} names no test"
+        for name in named:
+            assert f"def {name}(" in tests, f"{number} cites {name}, which no test defines"
+    cited = set()
+    for folder in ("autopilot", "simulator", "auv_tools", "config"):
+        for p in (root / folder).rglob("*"):
+            if p.suffix in (".py", ".toml"):
+                for line in p.read_text().splitlines():
+                    if "correction" in line.lower() or "docs/controller.md" in line or "#" in line:
+                        cited |= {f"C{n}" for n in re.findall(r"\bC(\d+)\b", line)}
+    assert cited and cited <= set(numbers), f"the code cites {sorted(cited)}, docs/controller.md numbers {numbers}"
