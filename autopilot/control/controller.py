@@ -163,6 +163,7 @@ def _unpack_state(S):
 
 @njit(cache=True)
 def _pack_state(I, I_dot, u, I_Omega, f_filt, f_primed, J):
+    """A packed ControllerState from its blocks (the inverse of _unpack_state)."""
     S = np.empty(STATE_SIZE)
     S[_S.I] = I
     S[_S.I_dot] = I_dot
