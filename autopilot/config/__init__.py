@@ -22,7 +22,7 @@ from autopilot.config.schema import (AUTOPILOT_SECTIONS, CONFIG_PROFILE_DEFAULT,
 from autopilot.config_io import ConfigError, Table
 from autopilot.control.join import JoinParams
 from autopilot.control.params import (DERIVATIVE_MODES, ControlModel, ControllerParams, DerivativeOptions,
-                                      InnerGains, IntegratorParams, Limits, OuterGains)
+                                      InnerGains, IntegratorParams, Limits, OuterGains, control_model)
 from autopilot.guidance.envelope import Envelope
 
 __all__ = ["AutopilotConfig", "ConfigError", "CONFIG_DIR", "CONFIG_PROFILE_DEFAULT", "CONTROLLER_KEYS",
@@ -118,9 +118,9 @@ def _model(v: Mapping[str, Any]) -> ControlModel:
     m, ma = f["mass"], f["added_mass"]
     if abs(ma[1] - ma[2]) > 1e-9:
         raise RuleError("model.added_mass", "must be axisymmetric (second and third entries equal)")
-    model = ControlModel(m=m, m1=m + ma[0], m2=m + ma[1], k_dl1=f["K_dl"][0], k_dl2=f["K_dl"][1],
-                         k_dq1=f["K_dq"][0], k_dq2=f["K_dq"][1], beta_gb=f["beta_gb"],
-                         J=f["inertia"], r_G=f["r_G"], g=f["g"])
+    model = control_model(m=m, m1=m + ma[0], m2=m + ma[1], k_dl1=f["K_dl"][0], k_dl2=f["K_dl"][1],
+                          k_dq1=f["K_dq"][0], k_dq2=f["K_dq"][1], beta_gb=f["beta_gb"],
+                          J=f["inertia"], r_G=f["r_G"], g=f["g"])
     if not model.m1 < model.m2:
         raise RuleError("model.added_mass", "must describe a slender body (m̂_a1 < m̂_a2, so m12 < 0)")
     return model
