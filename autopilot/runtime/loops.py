@@ -15,10 +15,13 @@ import time
 import numpy as np
 
 from autopilot.runtime.scheduler import Tick
-from autopilot.runtime.tick_log import FAILSAFE_CODES, TickLogWriter
+from autopilot.runtime.tick_log import FAILSAFE_CODES, ROW, TickLogWriter
 from autopilot.runtime.vehicle_link import VehicleLink
 from autopilot.vehicle.core import ControlCore, TickResult
 from autopilot.vehicle.supervisor import Supervisor
+
+_R = ROW.indices()
+"""Where each quantity goes in a tick-log row (autopilot.runtime.tick_log.ROW)."""
 
 
 class ControlLoops:
@@ -57,24 +60,24 @@ class ControlLoops:
 
     def _write_row(self, s, r: TickResult, tick: Tick) -> None:
         row = self.log.row
-        row[0] = s.time_usec * 1e-6
-        row[1:4] = s.xi
-        row[4:7] = r.reference.xi if r.reference is not None else np.nan
-        row[7:11] = s.q
-        row[11:14] = s.V
-        row[14:17] = s.Omega
-        row[17] = r.command.thrust
-        row[18:21] = r.command.torque
-        row[21:25] = r.command.flags
-        row[25] = float(self.core.active)
-        row[26] = FAILSAFE_CODES[self.core.failsafe.value]
+        row[_R.t] = s.time_usec * 1e-6
+        row[_R.xi] = s.xi
+        row[_R.xi_r] = r.reference.xi if r.reference is not None else np.nan
+        row[_R.q] = s.q
+        row[_R.V] = s.V
+        row[_R.Omega] = s.Omega
+        row[_R.thrust] = r.command.thrust
+        row[_R.torque] = r.command.torque
+        row[_R.flags] = r.command.flags
+        row[_R.active] = float(self.core.active)
+        row[_R.failsafe] = FAILSAFE_CODES[self.core.failsafe.value]
         stats = self.scheduler.stats()[1]
         # work is wall time on either clock: in lockstep the vehicle clock stands still meanwhile
-        row[27] = (time.perf_counter() - self._work_start) * 1e6 if self._work_start is not None else 0.0
-        row[28] = (tick.now - tick.deadline) * 1e6
-        row[29] = stats.overruns
-        row[30] = stats.missed
+        row[_R.work_us] = (time.perf_counter() - self._work_start) * 1e6 if self._work_start is not None else 0.0
+        row[_R.late_us] = (tick.now - tick.deadline) * 1e6
+        row[_R.overruns] = stats.overruns
+        row[_R.missed] = stats.missed
         c = self.link.state_input.counters
-        row[31:35] = (c.lost, c.duplicate, c.out_of_order, c.invalid)
-        row[35:] = r.diag.values if r.diag is not None else np.nan
+        row[_R.frames] = (c.lost, c.duplicate, c.out_of_order, c.invalid)
+        row[_R.diag] = r.diag.values if r.diag is not None else np.nan
         self.log.commit()
