@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from autopilot.control.controller import DIAG, N_DIAG, ActuatorCommand, Diagnostics, Measurement
-from autopilot.control.layout import Layout, check_compiled, fingerprint
+from autopilot.control.layout import Layout
 from autopilot.control.params import ControlModel, Limits, check_model, read_limits, read_model
 from autopilot.control.reference import ReferenceSample
 from autopilot.control.saturation import saturate
@@ -95,7 +95,6 @@ _S = BASELINE_STATE.indices()
 _D = DIAG.indices()
 _OMEGA_D_Y = DIAG.column("Omega_d_y")
 _OMEGA_D_Z = DIAG.column("Omega_d_z")
-_LAYOUTS = fingerprint(BASELINE_PARAMS, BASELINE_STATE, DIAG)
 
 
 def pack_baseline(p: BaselineParams) -> np.ndarray:
@@ -123,22 +122,6 @@ def _unpack_baseline(P):
     return read_model(P[_P.model]), read_baseline_gains(P[_P.gains]), read_limits(P[_P.limits])
 
 
-@njit(cache=True)
-def _compiled_layouts():
-    """The layouts fingerprint this file's cached kernels were compiled with."""
-    return _LAYOUTS
-
-
-_checked = False
-
-
-def _check_kernel_cache() -> None:
-    """Once per process: the cached kernels index BASELINE_PARAMS, BASELINE_STATE and DIAG as
-    declared now."""
-    global _checked
-    if not _checked:
-        check_compiled(_compiled_layouts(), _LAYOUTS, __file__)
-        _checked = True
 
 
 @njit(cache=True)
@@ -255,7 +238,6 @@ class BaselineController:
         for name in ("U_a", "Delta", "speed_max", "omega_psi", "omega_theta", "omega_phi", "tau_drift"):
             if not getattr(g, name) > 0:
                 raise ValueError(f"baseline gain {name} must be > 0, got {getattr(g, name)!r}")
-        _check_kernel_cache()
         self.params = params
         self._P = pack_baseline(params)
 

@@ -19,7 +19,7 @@ from numba import njit
 from autopilot.control.inner import inner_integrator_step, inner_torque
 from autopilot.control.integrator import integrator_accel, integrator_jerk, integrator_step, sat, sat_rate
 from autopilot.control.join import join_offset, read_join
-from autopilot.control.layout import Layout, check_compiled, fingerprint
+from autopilot.control.layout import Layout
 from autopilot.control.outer import (alpha_r, alpha_r_rate, apparent_force, apparent_force_rate,
                                      momentum_rate, proposed_attitude, simple_attitude,
                                      thrust_command)
@@ -73,7 +73,6 @@ _P = PARAMS.indices()
 _S = STATE.indices()
 _J = JOIN.indices()
 _D = DIAG.indices()
-_LAYOUTS = fingerprint(PARAMS, STATE, DIAG)
 
 
 class Measurement(NamedTuple):
@@ -137,21 +136,6 @@ class Diagnostics:
         return float(self.values[DIAG.column(name)])
 
 
-@njit(cache=True)
-def _compiled_layouts():
-    """The layouts fingerprint this file's cached kernels were compiled with."""
-    return _LAYOUTS
-
-
-_checked = False
-
-
-def _check_kernel_cache() -> None:
-    """Once per process: the cached kernels index PARAMS, STATE and DIAG as declared now."""
-    global _checked
-    if not _checked:
-        check_compiled(_compiled_layouts(), _LAYOUTS, __file__)
-        _checked = True
 
 
 @njit(cache=True)
@@ -368,7 +352,6 @@ class TrackingController:
     def __init__(self, params: ControllerParams):
         if params.law not in LAWS:
             raise ValueError(f"unknown control law {params.law!r}: choose one of {', '.join(LAWS)}")
-        _check_kernel_cache()
         self.params = params
         self._P = pack_params(params)
 

@@ -11,15 +11,13 @@ own fields with `Layout.of`), and every reader and writer takes its offsets from
     S[_S.I_dot]                    # in compiled code: numba freezes module globals as constants
     STATE.pack({...}), STATE.unpack(x)
 
-numba's cache only sees changes in a kernel's own file, so a module whose cached kernels index
-a layout declared elsewhere compares `fingerprint(...)` of its layouts with the value compiled
-into its cache (`check_compiled`) before it runs them.
+A layout declared in another file than the kernels that index it is safe to change: numba's
+cache directory follows every kernel source (autopilot/__init__.py).
 """
 
 from __future__ import annotations
 
 import typing
-import zlib
 from collections import namedtuple
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -227,12 +225,6 @@ class Layout:
             start += f.size
         return self.cls(**out) if self.cls is not None else out
 
-    def structure(self) -> tuple:
-        """Names, sizes and kinds, nested: what a packed array's meaning depends on."""
-        return tuple((f.name, f.layout.structure() if f.layout is not None else f.size,
-                      f.kind if isinstance(f.kind, tuple) else getattr(f.kind, "__name__", str(f.kind)))
-                     for f in self.fields)
-
 
 def _encode(f: Field, v) -> float:
     if isinstance(f.kind, tuple):
@@ -250,28 +242,3 @@ def _decode(f: Field, v: float):
     if f.kind is int:
         return int(v)
     return float(v)
-
-
-def fingerprint(*layouts: Layout) -> int:
-    """A 32-bit number that changes whenever a field of these layouts is added, removed, resized
-    or moved (a module-level int, so numba compiles it into the kernels as a constant)."""
-    return zlib.crc32(repr(tuple(lay.structure() for lay in layouts)).encode())
-
-
-class StaleKernelCache(RuntimeError):
-    """numba's on-disk cache of a module holds kernels compiled for other packed layouts."""
-
-
-def check_compiled(compiled: int, expected: int, module_file: str) -> None:
-    """Raise StaleKernelCache if the kernels of `module_file` were cached for other layouts.
-
-    numba invalidates a cached kernel only when its own source file changes; a layout declared
-    in another file (params.py's NamedTuples, say) can change under it, and the stale kernel
-    would read the arrays at the old offsets."""
-    if compiled != expected:
-        folder, _, name = module_file.replace("\\", "/").rpartition("/")
-        stem = name.rsplit(".", 1)[0]
-        raise StaleKernelCache(
-            f"numba's cache of {name} was compiled for other packed layouts (a field was added, "
-            f"removed or moved in another file): delete {folder}/__pycache__/{stem}.*.nbi and "
-            f".nbc and run again")

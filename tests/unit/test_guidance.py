@@ -10,7 +10,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
-from autopilot.guidance import Envelope, PlanError, guided_to, guided_velocity, loiter_at, surface_from  # noqa: E402
+from autopilot.guidance import Envelope, guided_to, guided_velocity, loiter_at, surface_from  # noqa: E402
 from autopilot.mission.items import Mission, MissionItem, waypoint_item  # noqa: E402
 from autopilot.mission.plan import build_mission_plan  # noqa: E402
 from autopilot.mission.progress import MissionProgress, ProgressKind  # noqa: E402

@@ -17,7 +17,7 @@ from autopilot.control import baseline, controller
 from autopilot.control.baseline import BASELINE_PARAMS, BASELINE_STATE, BaselineController, BaselineParams
 from autopilot.control.controller import (DIAG, DIAG_FIELDS, JOIN_STATE, STATE, ControllerState,
                                           Diagnostics, Measurement, TrackingController, pack_params)
-from autopilot.control.layout import Field, Layout, StaleKernelCache, check_compiled, fingerprint
+from autopilot.control.layout import Field, Layout
 from autopilot.control.params import (BASE_MODEL_FIELDS, LAWS, PARAMS, ControllerParams, check_model,
                                       control_model)
 from autopilot.control.reference import CircleReference, ReferenceSample
@@ -54,23 +54,6 @@ def test_layout_errors_name_the_field():
         lay.unpack(np.zeros(5))
     with pytest.raises(ValueError, match="2 column names for 3 values"):
         Field("v", 3, columns=("x", "y"))
-
-
-def test_fingerprint_changes_when_a_field_moves_grows_or_changes_kind():
-    base = fingerprint(Layout([("a", 1), ("v", 3)]))
-    assert fingerprint(Layout([("a", 1), ("v", 3)])) == base
-    for other in (Layout([("v", 3), ("a", 1)]), Layout([("a", 1), ("v", 4)]),
-                  Layout([("a", 1, "", bool), ("v", 3)]), Layout([("a", 1), ("v", 3), ("b", 1)])):
-        assert fingerprint(other) != base, other
-
-
-def test_stale_kernel_cache_is_refused_with_a_remedy():
-    with pytest.raises(StaleKernelCache, match=r"controller\.\*\.nbi"):
-        check_compiled(1, 2, controller.__file__)
-    check_compiled(3, 3, controller.__file__)
-    # the kernels cached beside these sources were compiled for the layouts declared now
-    assert controller._compiled_layouts() == controller._LAYOUTS
-    assert baseline._compiled_layouts() == baseline._LAYOUTS
 
 
 # -- parameters ----------------------------------------------------------------------------
