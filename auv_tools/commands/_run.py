@@ -32,10 +32,11 @@ def add_output_options(p, out_default: Path, figures: str) -> None:
     p.add_argument("--no-figures", action="store_true", help=f"do not write {figures}")
 
 
-def run_profiles(profiles: dict, vehicle, scenario, duration: float, err, control_hz: float = 100.0) -> dict:
-    """Fly each loaded profile on `scenario` in process: warn (on `err`, a rich console) about
-    gain conditions (19)/(38) a tracking profile breaks at the scenario's speed, run it, and
-    report its wall time. Returns {name: RunRecord}."""
+def run_profiles(profiles: dict, vehicle, scenario, duration: float, err, rates) -> dict:
+    """Fly each loaded profile on `scenario` in process at `rates` (the autopilot
+    configuration's [rates]): warn (on `err`, a rich console) about gain conditions (19)/(38) a
+    tracking profile breaks at the scenario's speed, run it, and report its wall time.
+    Returns {name: RunRecord}."""
     import time
 
     from autopilot.control.conditions import check_gain_conditions
@@ -51,7 +52,7 @@ def run_profiles(profiles: dict, vehicle, scenario, duration: float, err, contro
         start = time.perf_counter()
         with err.status(f"running the {name} profile for {duration:g} s"):
             runs[name] = run_closed_loop(prof.controller(), vehicle, scenario, duration=duration,
-                                         control_hz=control_hz, name=name)
+                                         rates=rates, name=name)
         note = " [red](diverged)[/]" if runs[name].diverged else ""
         err.print(f"{name}: {duration:g} s simulated in {time.perf_counter() - start:.1f} s{note}",
                   highlight=False)

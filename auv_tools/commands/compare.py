@@ -74,6 +74,7 @@ def write_overlay(runs: dict, out: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    from autopilot.config import load_autopilot_config
     from autopilot.config.profiles import load_profile
     from auv_tools.commands.paper import metrics_table
     from auv_tools.offline.metrics import compute_metrics, json_safe
@@ -84,10 +85,11 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         err.print(f"auv compare: --duration must be a positive number of seconds, got {args.duration}")
         return 2
+    config = load_autopilot_config(args.config)
     vehicle, scenario = load_vehicle(args.vehicle), load_scenario(args.scenario)
     profiles = {name: load_profile(name, args.config, args.profile_dir) for name in selected_profiles(args.profile)}
     duration = scenario.duration if args.duration is None else args.duration
-    runs = run_profiles(profiles, vehicle, scenario, duration, err)
+    runs = run_profiles(profiles, vehicle, scenario, duration, err, config.rates)
     if not args.no_figures:
         try:
             file = write_overlay(runs, args.out)

@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     duration = scenario.duration if args.duration is None else args.duration
     profiles = {name: load_profile(name, args.config, args.profile_dir) for name in CONTROLLERS[args.controller]}
-    runs = run_profiles(profiles, vehicle, scenario, duration, err, config.rates.control_hz)
+    runs = run_profiles(profiles, vehicle, scenario, duration, err, config.rates)
 
     if not args.no_figures:
         try:

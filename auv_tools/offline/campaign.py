@@ -14,7 +14,8 @@ What a case draws (defaults in CampaignOptions):
 - ocean current: a direction uniform on the sphere, a magnitude uniform in [0, v_max];
   optionally slowly varying (a sinusoid of period 100–300 s about a base, |v| ≤ v_max).
 - initial offsets: position uniform in a ball of radius r, heading uniform in ±ψ_max.
-The reference is the scenario's, or that of a trajectory mission file (`mission`).
+The reference is the scenario's, or that of a trajectory mission file (`mission`). The loop
+rates are the autopilot configuration's [rates], the physics rate the simulator's default.
 """
 
 from __future__ import annotations
@@ -30,11 +31,12 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from autopilot.config import DEFAULT_AUTOPILOT
+from autopilot.config import DEFAULT_AUTOPILOT, Rates, load_autopilot_config
 from autopilot.config.profiles import PROFILE_DIR, make_controller
 from autopilot.geometry import euler_to_quat, quat_to_euler
 from auv_tools.offline.closed_loop import RunRecord, run_closed_loop
 from auv_tools.offline.metrics import compute_metrics
+from simulator.model import DEFAULT_PHYSICS_HZ
 from simulator.scenario import DEFAULT_SCENARIO, Current, Scenario, load_scenario
 from simulator.vehicle import DEFAULT_VEHICLE, VehicleParams, load_vehicle
 
@@ -60,7 +62,7 @@ class CampaignOptions:
     position_offset: float = 5.0        # m, radius of the ball around the scenario's ξ(0)
     heading_offset_deg: float = 10.0    # deg, ± around the initial yaw (beyond ~+15° the law may fly tail first)
     duration: float | None = None       # s, None: the scenario's
-    control_hz: float = 100.0
+    physics_hz: float = DEFAULT_PHYSICS_HZ  # RK4 steps per simulated second, as auv-sim
     scenario: str = str(DEFAULT_SCENARIO)
     vehicle: str = str(DEFAULT_VEHICLE)
     config: str = str(DEFAULT_AUTOPILOT)
@@ -195,6 +197,11 @@ def _mission_reference(file: str):
     return load_trajectory_mission(file).reference
 
 
+@functools.lru_cache(maxsize=4)
+def _rates(config_file: str) -> Rates:
+    return load_autopilot_config(config_file).rates
+
+
 @functools.lru_cache(maxsize=8)
 def _controller(profile: str, config_file: str, profile_dir: str):
     return make_controller(profile, config_file, profile_dir)
@@ -207,7 +214,8 @@ def case_run(profile: str, seed: int, index: int, options: CampaignOptions) -> t
     controller = _controller(profile, options.config, options.profile_dir)
     reference = _mission_reference(options.mission) if options.mission else None
     run = run_closed_loop(controller, case.vehicle, case.scenario, duration=options.duration,
-                          control_hz=options.control_hz, reference=reference, name=profile)
+                          rates=_rates(options.config), physics_hz=options.physics_hz,
+                          reference=reference, name=profile)
     return case, run
 
 

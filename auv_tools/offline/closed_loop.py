@@ -1,31 +1,39 @@
-"""In-process closed loop: the autopilot's controller objects against the simulator's vehicle
-objects, no sockets. This is `auv paper`, the tests' reference run and the campaigns' hot path.
+"""In-process closed loop: the vehicle's control core against the simulator's vehicle, no
+sockets. This is `auv paper`, `auv compare`, the tests' reference run and the campaigns' hot path.
 
-The controller samples the state at each tick, commands are held for the control period
-(zero-order hold) and the plant integrates eq. (3) with RK4 at the physics rate.
+It is the two-process lockstep flight without the transport: the simulated vehicle
+(simulator.simulated_vehicle, the object inside `auv-sim`) publishes state frames at the
+inner rate, the autopilot's ControlCore (autopilot.vehicle.core) answers each with an
+ActuatorFrame (outer loop every inner_hz / control_hz frames, inner loop on every frame, or a
+single-rate controller's step() at the outer rate), and the vehicle applies it through its
+actuator limits for one period of RK4 at the physics rate. Rates come from the autopilot
+configuration's [rates] and the simulator's default physics rate unless given.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from numba import njit
 
+from autopilot.config import DEFAULT_AUTOPILOT, Rates, load_autopilot_config
 from autopilot.control.controller import DIAG_FIELDS, Measurement, TrackingController
-from autopilot.control.params import ControllerParams
+from autopilot.control.params import ControllerParams, Limits
 from autopilot.control.reference import CircleReference, Reference
 from autopilot.geometry import euler_series, quat_to_rot
-from simulator.model import VehicleModel, _velocities
-from simulator.scenario import Current, Scenario
+from autopilot.vehicle.core import ControlCore, Failsafe
+from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
+from simulator.scenario import Scenario
+from simulator.simulated_vehicle import SimulatedVehicle
 from simulator.vehicle import VehicleParams
 
 
 @dataclass
 class RunRecord:
-    """One run, sampled at the control ticks (the columns of the autopilot's log too)."""
+    """One run, one row per state frame answered (the columns of the autopilot's log too)."""
 
     name: str
     t: np.ndarray            # s
@@ -56,14 +64,6 @@ class RunRecord:
         return self.diag[:, DIAG_FIELDS.index(name)]
 
 
-@njit(cache=True)
-def _observe(x, v_f, Minv6):
-    """What the navigation reports, in one compiled call (the loop's per-tick Python calls are
-    its cost, not the arithmetic): ξ, q, R, V (body, over ground), Ω."""
-    _, Omega, V, R = _velocities(x, v_f, Minv6)
-    return x[0:3].copy(), x[3:7].copy(), R, V, Omega
-
-
 def reference_for(scenario: Scenario) -> Reference:
     spec = scenario.reference
     return CircleReference(radius=spec.radius, speed=spec.speed)
@@ -88,65 +88,73 @@ def as_controller(params: ControllerParams | Controller) -> Controller:
                     f"and step(), got {type(params).__name__}")
 
 
+@functools.lru_cache(maxsize=1)
+def default_rates() -> Rates:
+    """The shipped autopilot configuration's [rates] (what auv-autopilot flies by default)."""
+    return load_autopilot_config(DEFAULT_AUTOPILOT).rates
+
+
 def run_closed_loop(params: ControllerParams | Controller, vehicle: VehicleParams, scenario: Scenario,
-                    duration: float | None = None, control_hz: float = 100.0,
-                    physics_hz: float = 100.0, reference: Reference | None = None,
+                    duration: float | None = None, rates: Rates | None = None,
+                    physics_hz: float = DEFAULT_PHYSICS_HZ, reference: Reference | None = None,
                     name: str | None = None) -> RunRecord:
-    """Run `params` (ControllerParams, or any controller object) against `vehicle` on `scenario`."""
+    """Fly `params` (ControllerParams, or any controller object) on `vehicle` along `scenario`
+    for `duration` s (default: the scenario's). One record row per state frame, i.e. per inner
+    tick; the run stops early, `diverged`, on the core's controller failsafe (a non-finite
+    command) or a non-finite vehicle state."""
     duration = scenario.duration if duration is None else duration
+    rates = rates or default_rates()
     reference = reference or reference_for(scenario)
-    plant = VehicleModel(vehicle)
     controller = as_controller(params)
-    limits = getattr(getattr(controller, "params", None), "limits", None)
+    limits = getattr(getattr(controller, "params", None), "limits", None) or \
+        Limits(vehicle.thrust_max, np.asarray(vehicle.torque_max, dtype=float))
     label = name or getattr(controller, "law", None) or getattr(params, "law", type(controller).__name__)
-    dt = 1.0 / control_hz
-    n_ticks = int(round(duration * control_hz))
-    n_sub = max(1, int(math.ceil(dt * physics_hz - 1e-9)))
-    v_f0 = np.asarray(scenario.current.velocity_at(0.0), dtype=float)
-    x = plant.state_from(scenario.xi0, scenario.q0, quat_to_rot(scenario.q0).T @ scenario.v0,
-                         scenario.Omega0, v_f0)
-    state = controller.initial_state()
-    cols = {k: np.zeros((n_ticks,) + s) for k, s in
-            (("t", ()), ("xi", (3,)), ("xi_r", (3,)), ("q", (4,)), ("V", (3,)), ("Omega", (3,)),
-             ("thrust", ()), ("torque", (3,)), ("diag", (len(DIAG_FIELDS),)))}
+    ratio = int(round(rates.inner_hz / rates.control_hz))
+    if ratio < 1 or not math.isclose(ratio * rates.control_hz, rates.inner_hz):
+        raise ValueError(f"inner_hz ({rates.inner_hz:g}) must be an integer multiple of control_hz "
+                         f"({rates.control_hz:g})")
+    sim = SimulatedVehicle(VehicleModel(vehicle), scenario, rates.inner_hz, physics_hz, lockstep=True)
+    core = ControlCore(controller, reference, limits, time_origin=0.0)
+    core.arm()
+    dt_outer, dt_inner = 1.0 / rates.control_hz, 1.0 / rates.inner_hz
+    n_ticks = int(round(duration * rates.inner_hz))
+    xi_col, xi_r_col, q_col = np.zeros((n_ticks, 3)), np.zeros((n_ticks, 3)), np.zeros((n_ticks, 4))
+    V_col, Om_col = np.zeros((n_ticks, 3)), np.zeros((n_ticks, 3))
+    thrust_col, torque_col = np.zeros(n_ticks), np.zeros((n_ticks, 3))
+    diag_col = np.zeros((n_ticks, len(DIAG_FIELDS)))
     flags = np.zeros((n_ticks, 4), dtype=np.int8)
+    outer_tick, inner_tick, command, step = core.outer_tick, core.inner_tick, sim.command, sim.step
     diverged = False
     n = n_ticks
-    constant_current = type(scenario.current) is Current    # hoisted: one array for the whole run
-    v_f = v_f0
-    Minv6 = np.linalg.inv(vehicle.generalized_mass)
-    xi_col, xi_r_col, q_col, V_col, Om_col = cols["xi"], cols["xi_r"], cols["q"], cols["V"], cols["Omega"]
+    outer_usec = 0
     for k in range(n_ticks):
-        t = k * dt
-        if not constant_current:
-            v_f = np.asarray(scenario.current.velocity_at(t), dtype=float)
-        xi, q, R, V, Omega = _observe(x, v_f, Minv6)
-        ref = reference.sample(t)
-        try:
-            command, state, diag = controller.step(state, Measurement(xi, R, V, Omega), ref, dt)
-        except FloatingPointError:
+        frame = sim.state_frame()
+        if k % ratio == 0:
+            outer_tick(frame, dt_outer)
+            outer_usec = frame.time_usec
+        result = inner_tick(frame, dt_inner, (frame.time_usec - outer_usec) * 1e-6)
+        if core.failsafe is not Failsafe.NONE:
             diverged, n = True, k
             break
-        u = plant.limit(command.thrust, command.torque)
-        xi_col[k] = xi
-        xi_r_col[k] = ref.xi
-        q_col[k] = q
-        V_col[k] = V
-        Om_col[k] = Omega
-        cols["thrust"][k] = u[0]
-        cols["torque"][k] = u[1:4]
-        cols["diag"][k] = diag.values
-        flags[k] = command.flags
-        x = plant.advance(x, u, v_f, dt, n_sub)
-        if not math.isfinite(x.sum()):
+        u = command(result.frame)
+        xi_col[k] = frame.xi
+        xi_r_col[k] = result.reference.xi
+        q_col[k] = frame.q
+        V_col[k] = frame.V
+        Om_col[k] = frame.Omega
+        thrust_col[k] = u[0]
+        torque_col[k] = u[1:4]
+        diag_col[k] = result.diag.values
+        flags[k] = result.command.flags
+        step(u)
+        if not sim.finite:
             diverged, n = True, k + 1
             break
-    cols["t"][:n] = np.arange(n) * dt
-    thrust_max = limits.thrust_max if limits is not None else vehicle.thrust_max
-    torque_max = limits.torque_max if limits is not None else vehicle.torque_max
-    return RunRecord(name=label, flags=flags[:n], thrust_max=float(thrust_max),
-                     torque_max=np.asarray(torque_max, dtype=float), diverged=diverged,
-                     **{k: v[:n] for k, v in cols.items()})
+    t = np.arange(n) * sim.period_us * 1e-6
+    return RunRecord(name=label, t=t, xi=xi_col[:n], xi_r=xi_r_col[:n], q=q_col[:n], V=V_col[:n],
+                     Omega=Om_col[:n], thrust=thrust_col[:n], torque=torque_col[:n], flags=flags[:n],
+                     diag=diag_col[:n], thrust_max=float(limits.thrust_max),
+                     torque_max=np.asarray(limits.torque_max, dtype=float), diverged=diverged)
 
 
 def nominal_vehicle(params: ControllerParams, like: VehicleParams) -> VehicleParams:

@@ -91,7 +91,7 @@ def in_process():
     100 s (the autopilot logs its answer to the frame at t = 100 s too)."""
     scenario = load_scenario()
     return run_closed_loop(controller_for(CONFIG), load_vehicle(), scenario, duration=ACCURACY_S + 0.01,
-                           control_hz=CONFIG.rates.control_hz, physics_hz=DEFAULT_PHYSICS_HZ)
+                           rates=CONFIG.rates, physics_hz=DEFAULT_PHYSICS_HZ)
 
 
 def _run(lockstep_runs, transport, i=0):

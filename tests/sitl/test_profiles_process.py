@@ -19,7 +19,6 @@ from autopilot.config import load_autopilot_config
 from autopilot.config.profiles import PROFILE_NAMES, controller_for
 from auv_tools.offline.closed_loop import run_closed_loop
 from auv_tools.offline.logs import read_log_record, read_tick_log
-from simulator.model import DEFAULT_PHYSICS_HZ
 from simulator.scenario import load_scenario
 from simulator.vehicle import load_vehicle
 
@@ -53,8 +52,7 @@ def test_baseline_profile_flies_the_paper_circle_in_lockstep(tmp_path):
     # The same controller and plant in one process: the two-process loop reproduces it.
     config = load_autopilot_config()
     ref = run_closed_loop(controller_for(config, "baseline"), load_vehicle(), load_scenario(),
-                          duration=record.t[-1] + 0.01, control_hz=config.rates.control_hz,
-                          physics_hz=DEFAULT_PHYSICS_HZ)
+                          duration=record.t[-1] + 0.01, rates=config.rates)
     n = min(len(ref.err), len(err))
     diff = np.abs(ref.err[:n] - err[:n])
     assert diff.max() < 1e-3, (f"lockstep baseline should match the in-process run within 1 mm, largest "
