@@ -2,18 +2,19 @@
 sockets. This is `auv paper`, `auv compare`, the tests' reference run and the campaigns' hot path.
 
 It is the two-process lockstep flight without the transport: the simulated vehicle
-(simulator.simulated_vehicle, the object inside `auv-sim`) publishes state frames at the
-inner rate, the autopilot's ControlCore (autopilot.vehicle.core) answers each with an
-ActuatorFrame (outer loop every inner_hz / control_hz frames, inner loop on every frame, or a
-single-rate controller's step() at the outer rate), and the vehicle applies it through its
-actuator limits for one period of RK4 at the physics rate. Rates come from the autopilot
-configuration's [rates] and the simulator's default physics rate unless given.
+(simulator.simulated_vehicle, the object inside `auv-sim`) publishes a state frame per inner
+period; the autopilot's per-frame code answers it as `auv-autopilot --lockstep` does
+(StateInput, the lockstep scheduler's outer and inner loops, ControlCore: outer()/inner(), or
+a single-rate controller's step() at the outer rate); the vehicle applies the ActuatorFrame
+through its actuator limits for one period of RK4 at the physics rate. Rates are the
+autopilot configuration's [rates] and the simulator's default physics rate unless given.
+Over Zenoh (float64 on the wire) the two-process flight reproduces this run bit for bit
+(tests/sitl/test_autopilot_process.py).
 """
 
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -24,7 +25,11 @@ from autopilot.control.controller import DIAG_FIELDS, Measurement, TrackingContr
 from autopilot.control.params import ControllerParams, Limits
 from autopilot.control.reference import CircleReference, Reference
 from autopilot.geometry import euler_series, quat_to_rot
-from autopilot.vehicle.core import ControlCore, Failsafe
+from autopilot.frames import StateFrame
+from autopilot.runtime.clock import LockstepClock
+from autopilot.runtime.scheduler import LockstepScheduler, Tick
+from autopilot.vehicle.core import ControlCore, Failsafe, TickResult
+from autopilot.vehicle.state_input import StateInput
 from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
 from simulator.scenario import Scenario
 from simulator.simulated_vehicle import SimulatedVehicle
@@ -42,8 +47,8 @@ class RunRecord:
     q: np.ndarray            # (N, 4)
     V: np.ndarray            # (N, 3) m/s body
     Omega: np.ndarray        # (N, 3) rad/s body
-    thrust: np.ndarray       # (N,) N, applied (saturated)
-    torque: np.ndarray       # (N, 3) N·m, applied
+    thrust: np.ndarray       # (N,) N, commanded after the autopilot's saturation (the log's)
+    torque: np.ndarray       # (N, 3) N·m, likewise
     flags: np.ndarray        # (N, 4) int8 saturation flags
     diag: np.ndarray         # (N, len(DIAG_FIELDS))
     thrust_max: float = 200.0
@@ -94,14 +99,52 @@ def default_rates() -> Rates:
     return load_autopilot_config(DEFAULT_AUTOPILOT).rates
 
 
+class LockstepAutopilot:
+    """What `auv-autopilot --lockstep` does with each state frame, without the transport, the
+    ground segment and the log (autopilot/runtime/app.py: `_on_state`, `_outer`, `_inner`):
+    validate the frame (StateInput), let the lockstep scheduler run the loops that are due on
+    it (outer, then inner, dt from their deadlines), and answer with the control core's
+    ActuatorFrame. Armed from the start, flying `reference` from vehicle time 0."""
+
+    def __init__(self, controller: Controller, reference: Reference, limits: Limits, rates: Rates):
+        self.core = ControlCore(controller, reference, limits, time_origin=0.0)
+        self.core.arm()
+        self.state_input = StateInput(period=rates.control_dt)
+        self.scheduler = LockstepScheduler(LockstepClock())
+        self.scheduler.add("outer", rates.control_dt, self._outer)
+        self.scheduler.add("inner", 1.0 / rates.inner_hz, self._inner)
+        self._frame: StateFrame | None = None
+        self._outer_time = 0.0
+        self._result: TickResult | None = None
+
+    def _outer(self, tick: Tick) -> None:
+        self.core.outer_tick(self._frame, tick.dt)
+        self._outer_time = tick.now
+
+    def _inner(self, tick: Tick) -> None:
+        self._result = self.core.inner_tick(self._frame, tick.dt, max(0.0, tick.now - self._outer_time))
+
+    def answer(self, frame: StateFrame) -> tuple[StateFrame | None, TickResult | None]:
+        """(the frame as the controller saw it, the inner tick's result); None for a frame
+        StateInput dropped, and no result when no loop was due at this frame."""
+        _, frame = self.state_input.classify(frame)
+        if frame is None:
+            return None, None
+        self._frame = frame
+        self._result = None
+        self.scheduler.notify_state(frame.time_usec * 1e-6)
+        return frame, self._result
+
+
 def run_closed_loop(params: ControllerParams | Controller, vehicle: VehicleParams, scenario: Scenario,
                     duration: float | None = None, rates: Rates | None = None,
                     physics_hz: float = DEFAULT_PHYSICS_HZ, reference: Reference | None = None,
                     name: str | None = None) -> RunRecord:
     """Fly `params` (ControllerParams, or any controller object) on `vehicle` along `scenario`
-    for `duration` s (default: the scenario's). One record row per state frame, i.e. per inner
-    tick; the run stops early, `diverged`, on the core's controller failsafe (a non-finite
-    command) or a non-finite vehicle state."""
+    for `duration` s (default: the scenario's): the simulated vehicle publishes a state frame
+    per inner period, the LockstepAutopilot answers it, the vehicle applies the answer for one
+    period. One record row per frame; the run stops early, `diverged`, on the core's
+    controller failsafe (a non-finite command) or a non-finite vehicle state."""
     duration = scenario.duration if duration is None else duration
     rates = rates or default_rates()
     reference = reference or reference_for(scenario)
@@ -109,44 +152,34 @@ def run_closed_loop(params: ControllerParams | Controller, vehicle: VehicleParam
     limits = getattr(getattr(controller, "params", None), "limits", None) or \
         Limits(vehicle.thrust_max, np.asarray(vehicle.torque_max, dtype=float))
     label = name or getattr(controller, "law", None) or getattr(params, "law", type(controller).__name__)
-    ratio = int(round(rates.inner_hz / rates.control_hz))
-    if ratio < 1 or not math.isclose(ratio * rates.control_hz, rates.inner_hz):
-        raise ValueError(f"inner_hz ({rates.inner_hz:g}) must be an integer multiple of control_hz "
-                         f"({rates.control_hz:g})")
     sim = SimulatedVehicle(VehicleModel(vehicle), scenario, rates.inner_hz, physics_hz, lockstep=True)
-    core = ControlCore(controller, reference, limits, time_origin=0.0)
-    core.arm()
-    dt_outer, dt_inner = 1.0 / rates.control_hz, 1.0 / rates.inner_hz
+    autopilot = LockstepAutopilot(controller, reference, limits, rates)
+    core = autopilot.core
     n_ticks = int(round(duration * rates.inner_hz))
     xi_col, xi_r_col, q_col = np.zeros((n_ticks, 3)), np.zeros((n_ticks, 3)), np.zeros((n_ticks, 4))
     V_col, Om_col = np.zeros((n_ticks, 3)), np.zeros((n_ticks, 3))
     thrust_col, torque_col = np.zeros(n_ticks), np.zeros((n_ticks, 3))
     diag_col = np.zeros((n_ticks, len(DIAG_FIELDS)))
     flags = np.zeros((n_ticks, 4), dtype=np.int8)
-    outer_tick, inner_tick, command, step = core.outer_tick, core.inner_tick, sim.command, sim.step
+    answer, command, step = autopilot.answer, sim.command, sim.step
     diverged = False
     n = n_ticks
-    outer_usec = 0
     for k in range(n_ticks):
-        frame = sim.state_frame()
-        if k % ratio == 0:
-            outer_tick(frame, dt_outer)
-            outer_usec = frame.time_usec
-        result = inner_tick(frame, dt_inner, (frame.time_usec - outer_usec) * 1e-6)
-        if core.failsafe is not Failsafe.NONE:
+        frame, result = answer(sim.state_frame())
+        if result is None or core.failsafe is not Failsafe.NONE:
             diverged, n = True, k
             break
-        u = command(result.frame)
+        cmd = result.command
         xi_col[k] = frame.xi
         xi_r_col[k] = result.reference.xi
         q_col[k] = frame.q
         V_col[k] = frame.V
         Om_col[k] = frame.Omega
-        thrust_col[k] = u[0]
-        torque_col[k] = u[1:4]
+        thrust_col[k] = cmd.thrust
+        torque_col[k] = cmd.torque
+        flags[k] = cmd.flags
         diag_col[k] = result.diag.values
-        flags[k] = result.command.flags
-        step(u)
+        step(command(result.frame))
         if not sim.finite:
             diverged, n = True, k + 1
             break
