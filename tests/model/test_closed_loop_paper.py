@@ -27,11 +27,14 @@ def runs():
     return out
 
 
-def test_nominal_plant_is_tracked_to_a_millimetre():
+def test_nominal_plant_is_tracked_to_rounding():
+    """On its own model, with the `model` ḟ̄_p, the law is exact: what is left is rounding
+    (2e-14 m at 200 s, under 1e-13 m over the last 50 s, with the plant at 200 Hz)."""
     calm = dataclasses.replace(SCENARIO, current=Current(np.zeros(3)))
     run = run_closed_loop(PAPER, nominal_vehicle(PAPER, VEHICLE), calm)
-    final = run.err[-1]
-    assert final < 1e-3, f"on its own model the controller should track to < 1 mm, ended at {final:.2e} m"
+    worst = run.err[run.t >= run.t[-1] - 50.0].max()
+    assert worst < 1e-11, (f"on its own model the controller should track to rounding (< 1e-11 m over the "
+                           f"last 50 s), got {worst:.2e} m")
 
 
 def test_both_controllers_converge_under_current_and_model_error(runs):

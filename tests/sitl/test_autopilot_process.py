@@ -1,14 +1,14 @@
 """SITL tier: `auv-sim run` and `auv-autopilot` as two real processes on loopback.
 
-- Lockstep over MAVLink and over Zenoh: the paper scenario's |ξ̃| at 100 s matches the
-  in-process closed loop (auv_tools/offline/closed_loop.py, same config, plant at the simulator's 200 Hz
-  physics rate) to within 1 mm, and a repeat (of the first 30 s, to keep the file short)
-  gives bit-for-bit the same log columns (state, reference, commands, flags, failsafe).
-  How close: MAVLink ODOMETRY carries float32, so the controller sees the state rounded to
-  ~1e-7 relative (~2 µm on 20 m) and HIL_ACTUATOR_CONTROLS rounds T/T_max to float32 too;
-  the measured |Δ|ξ̃|| at 100 s is of the order of 1e-6 m. Zenoh carries float64: the only
-  differences left are the time stamps (integer µs, t = k·10000·1e-6 instead of k·0.01) and
-  the scheduler's dt from absolute deadlines, both at rounding level (~1e-12 m).
+- Lockstep over MAVLink and over Zenoh against the in-process closed loop
+  (auv_tools/offline/closed_loop.py: the same simulated vehicle, frame validation, lockstep
+  scheduler and control core, same config, physics at the simulator's 200 Hz), and a repeat
+  (of the first 30 s, to keep the file short) gives bit-for-bit the same log columns (state,
+  reference, commands, flags, failsafe). Zenoh carries float64, so its log equals the
+  in-process record bit for bit (state, reference, commands, flags). MAVLink ODOMETRY carries
+  float32, so the controller sees the state rounded to ~1e-7 relative (~2 µm on 20 m) and
+  HIL_ACTUATOR_CONTROLS rounds T/T_max to float32 too: |ξ̃| agrees within 0.1 mm at every
+  tick (measured: 2e-6 m at most).
 - Real time, 10 s: the inner loop holds 100 Hz (median status rate ≥ 95 Hz; a machine loaded
   well beyond its 2 cores misses deadlines and fails this, see docs/BENCHMARKS.md), no
   failsafe, the error shrinks.
@@ -48,7 +48,7 @@ from simulator.vehicle import load_vehicle  # noqa: E402
 ACCURACY_S = 100.0
 REPEAT_S = 30.0           # the repeat for determinism flies the first 30 s again (test time)
 MIN_RATE_HZ = 95.0        # real time: 100 Hz asked; a quiet machine serves 99.7 % of the deadlines (BENCHMARKS)
-TOLERANCE_M = 1e-3
+TOLERANCE_M = 1e-4       # MAVLink (float32 on the wire); measured 2.1e-6 m at most (BENCHMARKS)
 COMPARED = (*STATE_COLUMNS, "x_r", "y_r", "z_r", "thrust", "tau_x", "tau_y", "tau_z",
             "sat_thrust", "sat_x", "sat_y", "sat_z", "active", "failsafe")
 CONFIG = load_autopilot_config()
@@ -89,8 +89,7 @@ def lockstep_runs(tmp_path_factory):
 def in_process():
     """The reference: the same controller (the configured profile) and plant in one process, 100 s plus the tick at
     100 s (the autopilot logs its answer to the frame at t = 100 s too)."""
-    scenario = load_scenario()
-    return run_closed_loop(controller_for(CONFIG), load_vehicle(), scenario, duration=ACCURACY_S + 0.01,
+    return run_closed_loop(controller_for(CONFIG), load_vehicle(), load_scenario(), duration=ACCURACY_S + 0.01,
                            rates=CONFIG.rates, physics_hz=DEFAULT_PHYSICS_HZ)
 
 
@@ -120,6 +119,16 @@ def test_lockstep_matches_in_process_run(lockstep_runs, in_process, transport):
     assert diff.max() < TOLERANCE_M, (
         f"{transport}: wanted |ξ̃| within {TOLERANCE_M} m of the in-process run at every tick, "
         f"largest difference {diff.max():.2e} m at t = {record.t[diff.argmax()]:.2f} s")
+    if transport == "zenoh":   # float64 on the wire: the same code on the same numbers
+        for name, ours, theirs in (("xi", record.xi, in_process.xi), ("q", record.q, in_process.q),
+                                   ("V", record.V, in_process.V), ("Omega", record.Omega, in_process.Omega),
+                                   ("xi_r", record.xi_r, in_process.xi_r), ("thrust", record.thrust, in_process.thrust),
+                                   ("torque", record.torque, in_process.torque), ("flags", record.flags, in_process.flags)):
+            same = np.all(ours == theirs, axis=tuple(range(1, ours.ndim)))
+            assert same.all(), (
+                f"zenoh: wanted the two-process log's {name} to equal the in-process record bit for bit; first "
+                f"difference at t = {record.t[np.argmin(same)]:.2f} s: {ours[np.argmin(same)]} vs "
+                f"{theirs[np.argmin(same)]}")
 
 
 @pytest.mark.parametrize("transport", ["mavlink", "zenoh"])
