@@ -75,8 +75,9 @@ def reference_for(scenario: Scenario) -> Reference:
 
 
 class Controller(Protocol):
-    """What the loop needs of a controller: its initial state and a pure control tick
-    (TrackingController, BaselineController and any profile behind autopilot.config.profiles)."""
+    """What the control core needs of a controller: its initial state and a pure control tick
+    (TrackingController, BaselineController and any profile behind autopilot.config.profiles).
+    One that also has outer()/inner() runs multi-rate, as on the vehicle."""
 
     def initial_state(self): ...
 
