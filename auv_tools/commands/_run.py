@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from autopilot.config import DEFAULT_AUTOPILOT
+from autopilot.config import DEFAULT_AUTOPILOT, Rates
 from autopilot.config.profiles import PROFILE_DIR
 from simulator.scenario import DEFAULT_SCENARIO
 from simulator.vehicle import DEFAULT_VEHICLE
@@ -32,7 +32,7 @@ def add_output_options(p, out_default: Path, figures: str) -> None:
     p.add_argument("--no-figures", action="store_true", help=f"do not write {figures}")
 
 
-def run_profiles(profiles: dict, vehicle, scenario, duration: float, err, rates) -> dict:
+def run_profiles(profiles: dict, vehicle, scenario, duration: float, err, rates: Rates) -> dict:
     """Fly each loaded profile on `scenario` in process at `rates` (the autopilot
     configuration's [rates]): warn (on `err`, a rich console) about gain conditions (19)/(38) a
     tracking profile breaks at the scenario's speed, run it, and report its wall time.
