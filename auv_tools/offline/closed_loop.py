@@ -126,13 +126,13 @@ class LockstepAutopilot:
         self._result = self.core.inner_tick(self._frame, tick.dt, max(0.0, tick.now - self._outer_time))
 
     def answer(self, frame: StateFrame) -> tuple[StateFrame | None, TickResult | None]:
-        """(the frame as the controller saw it, the inner tick's result); None for a frame
-        StateInput dropped, and no result when no loop was due at this frame."""
+        """(the frame as the controller saw it, the inner tick's result); (None, None) for a
+        frame StateInput dropped. When no loop was due at this frame (state rate above the
+        inner rate) the last result is the answer, held, as the autopilot holds it."""
         _, frame = self.state_input.classify(frame)
         if frame is None:
             return None, None
         self._frame = frame
-        self._result = None
         self.scheduler.notify_state(frame.time_usec * 1e-6)
         return frame, self._result
 
