@@ -102,10 +102,10 @@ def default_rates() -> Rates:
 
 class LockstepAutopilot:
     """What `auv-autopilot --lockstep` does with each state frame, without the transport, the
-    ground segment and the log (autopilot/runtime/app.py: `_on_state`, `_outer`, `_inner`):
-    validate the frame (StateInput), let the lockstep scheduler run the loops that are due on
-    it (outer, then inner, dt from their deadlines), and answer with the control core's
-    ActuatorFrame. Armed from the start, flying `reference` from vehicle time 0."""
+    ground segment and the log (autopilot/runtime: its frame handling and its outer and inner
+    loop callbacks): validate the frame (StateInput), let the lockstep scheduler run the loops
+    that are due on it (outer, then inner, dt from their deadlines), and answer with the
+    control core's ActuatorFrame. Armed from the start, flying `reference` from vehicle time 0."""
 
     def __init__(self, controller: Controller, reference: Reference, limits: Limits, rates: Rates):
         self.core = ControlCore(controller, reference, limits, time_origin=0.0)
