@@ -1,31 +1,44 @@
-"""In-process closed loop: the autopilot's controller objects against the simulator's vehicle
-objects, no sockets. This is `auv paper`, the tests' reference run and the campaigns' hot path.
+"""In-process closed loop: the vehicle's control core against the simulator's vehicle, no
+sockets. This is `auv paper`, `auv compare`, the tests' reference run and the campaigns' hot path.
 
-The controller samples the state at each tick, commands are held for the control period
-(zero-order hold) and the plant integrates eq. (3) with RK4 at the physics rate.
+It is the two-process lockstep flight without the transport: the simulated vehicle
+(simulator.simulated_vehicle, the object inside `auv-sim`) publishes a state frame per inner
+period; the autopilot's per-frame code answers it as `auv-autopilot --lockstep` does
+(StateInput, the lockstep scheduler's outer and inner loops, ControlCore: outer()/inner(), or
+a single-rate controller's step() at the outer rate); the vehicle applies the ActuatorFrame
+through its actuator limits for one period of RK4 at the physics rate. Rates are the
+autopilot configuration's [rates] and the simulator's default physics rate unless given.
+Over Zenoh (float64 on the wire) the two-process flight reproduces this run bit for bit
+(tests/sitl/test_autopilot_process.py).
 """
 
 from __future__ import annotations
 
-import math
+import functools
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from numba import njit
 
+from autopilot.config import DEFAULT_AUTOPILOT, Rates, load_autopilot_config
 from autopilot.control.controller import DIAG_FIELDS, Measurement, TrackingController
-from autopilot.control.params import ControllerParams
+from autopilot.control.params import ControllerParams, Limits
 from autopilot.control.reference import CircleReference, Reference
 from autopilot.geometry import euler_series, quat_to_rot
-from simulator.model import VehicleModel, _velocities
-from simulator.scenario import Current, Scenario
+from autopilot.frames import StateFrame
+from autopilot.runtime.clock import LockstepClock
+from autopilot.runtime.scheduler import LockstepScheduler, Tick
+from autopilot.vehicle.core import ControlCore, Failsafe, TickResult
+from autopilot.vehicle.state_input import StateInput
+from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
+from simulator.scenario import Scenario
+from simulator.simulated_vehicle import SimulatedVehicle
 from simulator.vehicle import VehicleParams
 
 
 @dataclass
 class RunRecord:
-    """One run, sampled at the control ticks (the columns of the autopilot's log too)."""
+    """One run, one row per state frame answered (the columns of the autopilot's log too)."""
 
     name: str
     t: np.ndarray            # s
@@ -34,8 +47,8 @@ class RunRecord:
     q: np.ndarray            # (N, 4)
     V: np.ndarray            # (N, 3) m/s body
     Omega: np.ndarray        # (N, 3) rad/s body
-    thrust: np.ndarray       # (N,) N, applied (saturated)
-    torque: np.ndarray       # (N, 3) N·m, applied
+    thrust: np.ndarray       # (N,) N, commanded after the autopilot's saturation (the log's)
+    torque: np.ndarray       # (N, 3) N·m, likewise
     flags: np.ndarray        # (N, 4) int8 saturation flags
     diag: np.ndarray         # (N, len(DIAG_FIELDS))
     thrust_max: float = 200.0
@@ -56,22 +69,15 @@ class RunRecord:
         return self.diag[:, DIAG_FIELDS.index(name)]
 
 
-@njit(cache=True)
-def _observe(x, v_f, Minv6):
-    """What the navigation reports, in one compiled call (the loop's per-tick Python calls are
-    its cost, not the arithmetic): ξ, q, R, V (body, over ground), Ω."""
-    _, Omega, V, R = _velocities(x, v_f, Minv6)
-    return x[0:3].copy(), x[3:7].copy(), R, V, Omega
-
-
 def reference_for(scenario: Scenario) -> Reference:
     spec = scenario.reference
     return CircleReference(radius=spec.radius, speed=spec.speed)
 
 
 class Controller(Protocol):
-    """What the loop needs of a controller: its initial state and a pure control tick
-    (TrackingController, BaselineController and any profile behind autopilot.config.profiles)."""
+    """What the control core needs of a controller: its initial state and a pure control tick
+    (TrackingController, BaselineController and any profile behind autopilot.config.profiles).
+    One that also has outer()/inner() runs multi-rate, as on the vehicle."""
 
     def initial_state(self): ...
 
@@ -88,65 +94,101 @@ def as_controller(params: ControllerParams | Controller) -> Controller:
                     f"and step(), got {type(params).__name__}")
 
 
+@functools.lru_cache(maxsize=1)
+def default_rates() -> Rates:
+    """The shipped autopilot configuration's [rates] (what auv-autopilot flies by default)."""
+    return load_autopilot_config(DEFAULT_AUTOPILOT).rates
+
+
+class LockstepAutopilot:
+    """What `auv-autopilot --lockstep` does with each state frame, without the transport, the
+    ground segment and the log (autopilot/runtime: its frame handling and its outer and inner
+    loop callbacks): validate the frame (StateInput), let the lockstep scheduler run the loops
+    that are due on it (outer, then inner, dt from their deadlines), and answer with the
+    control core's ActuatorFrame. Armed from the start, flying `reference` from vehicle time 0."""
+
+    def __init__(self, controller: Controller, reference: Reference, limits: Limits, rates: Rates):
+        self.core = ControlCore(controller, reference, limits, time_origin=0.0)
+        self.core.arm()
+        self.state_input = StateInput(period=rates.control_dt)
+        self.scheduler = LockstepScheduler(LockstepClock())
+        self.scheduler.add("outer", rates.control_dt, self._outer)
+        self.scheduler.add("inner", 1.0 / rates.inner_hz, self._inner)
+        self._frame: StateFrame | None = None
+        self._outer_time = 0.0
+        self._result: TickResult | None = None
+
+    def _outer(self, tick: Tick) -> None:
+        self.core.outer_tick(self._frame, tick.dt)
+        self._outer_time = tick.now
+
+    def _inner(self, tick: Tick) -> None:
+        self._result = self.core.inner_tick(self._frame, tick.dt, max(0.0, tick.now - self._outer_time))
+
+    def answer(self, frame: StateFrame) -> tuple[StateFrame | None, TickResult | None]:
+        """(the frame as the controller saw it, the inner tick's result); (None, None) for a
+        frame StateInput dropped. When no loop was due at this frame (state rate above the
+        inner rate) the last result is the answer, held, as the autopilot holds it."""
+        _, frame = self.state_input.classify(frame)
+        if frame is None:
+            return None, None
+        self._frame = frame
+        self.scheduler.notify_state(frame.time_usec * 1e-6)
+        return frame, self._result
+
+
 def run_closed_loop(params: ControllerParams | Controller, vehicle: VehicleParams, scenario: Scenario,
-                    duration: float | None = None, control_hz: float = 100.0,
-                    physics_hz: float = 100.0, reference: Reference | None = None,
+                    duration: float | None = None, rates: Rates | None = None,
+                    physics_hz: float = DEFAULT_PHYSICS_HZ, reference: Reference | None = None,
                     name: str | None = None) -> RunRecord:
-    """Run `params` (ControllerParams, or any controller object) against `vehicle` on `scenario`."""
+    """Fly `params` (ControllerParams, or any controller object) on `vehicle` along `scenario`
+    for `duration` s (default: the scenario's): the simulated vehicle publishes a state frame
+    per inner period, the LockstepAutopilot answers it, the vehicle applies the answer for one
+    period. One record row per frame; the run stops early, `diverged`, on the core's
+    controller failsafe (a non-finite command) or a non-finite vehicle state."""
     duration = scenario.duration if duration is None else duration
+    rates = rates or default_rates()
     reference = reference or reference_for(scenario)
-    plant = VehicleModel(vehicle)
     controller = as_controller(params)
-    limits = getattr(getattr(controller, "params", None), "limits", None)
+    limits = getattr(getattr(controller, "params", None), "limits", None) or \
+        Limits(vehicle.thrust_max, np.asarray(vehicle.torque_max, dtype=float))
     label = name or getattr(controller, "law", None) or getattr(params, "law", type(controller).__name__)
-    dt = 1.0 / control_hz
-    n_ticks = int(round(duration * control_hz))
-    n_sub = max(1, int(math.ceil(dt * physics_hz - 1e-9)))
-    v_f0 = np.asarray(scenario.current.velocity_at(0.0), dtype=float)
-    x = plant.state_from(scenario.xi0, scenario.q0, quat_to_rot(scenario.q0).T @ scenario.v0,
-                         scenario.Omega0, v_f0)
-    state = controller.initial_state()
-    cols = {k: np.zeros((n_ticks,) + s) for k, s in
-            (("t", ()), ("xi", (3,)), ("xi_r", (3,)), ("q", (4,)), ("V", (3,)), ("Omega", (3,)),
-             ("thrust", ()), ("torque", (3,)), ("diag", (len(DIAG_FIELDS),)))}
+    sim = SimulatedVehicle(VehicleModel(vehicle), scenario, rates.inner_hz, physics_hz, lockstep=True)
+    autopilot = LockstepAutopilot(controller, reference, limits, rates)
+    core = autopilot.core
+    n_ticks = int(round(duration * rates.inner_hz))
+    xi_col, xi_r_col, q_col = np.zeros((n_ticks, 3)), np.zeros((n_ticks, 3)), np.zeros((n_ticks, 4))
+    V_col, Om_col = np.zeros((n_ticks, 3)), np.zeros((n_ticks, 3))
+    thrust_col, torque_col = np.zeros(n_ticks), np.zeros((n_ticks, 3))
+    diag_col = np.zeros((n_ticks, len(DIAG_FIELDS)))
     flags = np.zeros((n_ticks, 4), dtype=np.int8)
+    answer, command, step = autopilot.answer, sim.command, sim.step
     diverged = False
     n = n_ticks
-    constant_current = type(scenario.current) is Current    # hoisted: one array for the whole run
-    v_f = v_f0
-    Minv6 = np.linalg.inv(vehicle.generalized_mass)
-    xi_col, xi_r_col, q_col, V_col, Om_col = cols["xi"], cols["xi_r"], cols["q"], cols["V"], cols["Omega"]
     for k in range(n_ticks):
-        t = k * dt
-        if not constant_current:
-            v_f = np.asarray(scenario.current.velocity_at(t), dtype=float)
-        xi, q, R, V, Omega = _observe(x, v_f, Minv6)
-        ref = reference.sample(t)
-        try:
-            command, state, diag = controller.step(state, Measurement(xi, R, V, Omega), ref, dt)
-        except FloatingPointError:
+        frame, result = answer(sim.state_frame())
+        if result is None or core.failsafe is not Failsafe.NONE:
             diverged, n = True, k
             break
-        u = plant.limit(command.thrust, command.torque)
-        xi_col[k] = xi
-        xi_r_col[k] = ref.xi
-        q_col[k] = q
-        V_col[k] = V
-        Om_col[k] = Omega
-        cols["thrust"][k] = u[0]
-        cols["torque"][k] = u[1:4]
-        cols["diag"][k] = diag.values
-        flags[k] = command.flags
-        x = plant.advance(x, u, v_f, dt, n_sub)
-        if not math.isfinite(x.sum()):
+        cmd = result.command
+        xi_col[k] = frame.xi
+        xi_r_col[k] = result.reference.xi
+        q_col[k] = frame.q
+        V_col[k] = frame.V
+        Om_col[k] = frame.Omega
+        thrust_col[k] = cmd.thrust
+        torque_col[k] = cmd.torque
+        flags[k] = cmd.flags
+        diag_col[k] = result.diag.values
+        step(command(result.frame))
+        if not sim.finite:
             diverged, n = True, k + 1
             break
-    cols["t"][:n] = np.arange(n) * dt
-    thrust_max = limits.thrust_max if limits is not None else vehicle.thrust_max
-    torque_max = limits.torque_max if limits is not None else vehicle.torque_max
-    return RunRecord(name=label, flags=flags[:n], thrust_max=float(thrust_max),
-                     torque_max=np.asarray(torque_max, dtype=float), diverged=diverged,
-                     **{k: v[:n] for k, v in cols.items()})
+    t = np.arange(n) * sim.period_us * 1e-6
+    return RunRecord(name=label, t=t, xi=xi_col[:n], xi_r=xi_r_col[:n], q=q_col[:n], V=V_col[:n],
+                     Omega=Om_col[:n], thrust=thrust_col[:n], torque=torque_col[:n], flags=flags[:n],
+                     diag=diag_col[:n], thrust_max=float(limits.thrust_max),
+                     torque_max=np.asarray(limits.torque_max, dtype=float), diverged=diverged)
 
 
 def nominal_vehicle(params: ControllerParams, like: VehicleParams) -> VehicleParams:
