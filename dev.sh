@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One entry point for a fresh machine: creates .venv, installs the project, then
 #   ./dev.sh demo [auv demo options]   flies the paper mission: simulator + autopilot + live telemetry
-#   ./dev.sh test [pytest options]     runs the test suite
+#   ./dev.sh test [pytest options]     runs the test suite (what CI runs)
+#   ./dev.sh fast [pytest options]     unit and model tiers only: the inner loop of development
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 cd "$here"
@@ -22,5 +23,6 @@ shift || true
 case "$cmd" in
   demo) exec "$venv/bin/auv" demo "$@" ;;
   test) exec "$venv/bin/python" -m pytest "$@" ;;
-  *) echo "usage: ./dev.sh demo|test [options]" >&2; exit 2 ;;
+  fast) exec "$venv/bin/python" -m pytest -m "unit or model" "$@" ;;
+  *) echo "usage: ./dev.sh demo|test|fast [options]" >&2; exit 2 ;;
 esac

@@ -1,14 +1,32 @@
-"""Compile the numba kernels once, in this process, before any test starts a subprocess:
-numba caches them beside the sources, so simulator and autopilot subprocesses load them
-instead of each compiling for tens of seconds. The offline closed loop runs the same kernels
-as those processes (the simulated vehicle's RK4 and velocities, the controllers' outer/inner
-loops and the baseline's step), so a few short closed loops warm all of them."""
+"""Test tiers, by folder: each test is marked with its tier, so `pytest -m unit` (or
+`./dev.sh fast`: unit and model) selects without listing files.
+
+- unit (tests/unit): one piece at a time; no process, no socket, no closed loop;
+- model (tests/model): the simulator and the controller in this process (closed loops, replays);
+- sitl (tests/sitl): real processes on loopback, as an operator runs them.
+"""
+
+from pathlib import Path
 
 import pytest
 
+TIERS = ("unit", "model", "sitl")
 
-@pytest.fixture(scope="session", autouse=True)
-def _warm_numba_cache():
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        tier = Path(str(item.fspath)).parent.name
+        if tier not in TIERS:
+            raise pytest.UsageError(f"{item.nodeid}: a test belongs in tests/unit, tests/model or tests/sitl")
+        item.add_marker(tier)
+
+
+@pytest.fixture(scope="session")
+def compiled_kernels():
+    """Compile every numba kernel the processes run, once, in this process: numba caches them
+    on disk (autopilot/__init__.py), so the simulator and autopilot subprocesses load them
+    instead of each compiling for tens of seconds. A few short closed loops reach them all (the
+    simulated vehicle's RK4, both laws' outer/inner loops and derivatives, the baseline)."""
     from autopilot.config import load_autopilot_config
     from autopilot.config.profiles import make_controller
     from auv_tools.offline.closed_loop import run_closed_loop

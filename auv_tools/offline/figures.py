@@ -80,7 +80,7 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def plot_trajectory(run: RunRecord, path: Path) -> Path:
+def trajectory_figure(run: RunRecord) -> Figure:
     """Fig. 2: 3-D path of B against ξ_r, NED with the z axis drawn downwards (depth)."""
     fig = Figure(figsize=(7.0, 6.0), layout="constrained")
     ax = fig.add_subplot(projection="3d")
@@ -95,10 +95,10 @@ def plot_trajectory(run: RunRecord, path: Path) -> Path:
     ax.view_init(elev=25, azim=-120)
     ax.legend(loc="upper left")
     ax.set_title(_title(run, "trajectory"), fontsize=10)
-    return _save(fig, path)
+    return fig
 
 
-def plot_position(run: RunRecord, path: Path) -> Path:
+def position_figure(run: RunRecord) -> Figure:
     """Fig. 3: each component of ξ against ξ_r."""
     fig = Figure(figsize=(8.0, 6.5), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
@@ -112,10 +112,10 @@ def plot_position(run: RunRecord, path: Path) -> Path:
     axes[2].set_ylabel("z depth [m]")
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(_title(run, "position"), fontsize=10)
-    return _save(fig, path)
+    return fig
 
 
-def plot_error(run: RunRecord, path: Path) -> Path:
+def error_figure(run: RunRecord) -> Figure:
     """Figs. 4/7: components of ξ̃ = ξ − ξ_r and |ξ̃|; a log panel shows the steady residual."""
     err = run.xi - run.xi_r
     norm = run.err
@@ -137,10 +137,10 @@ def plot_error(run: RunRecord, path: Path) -> Path:
     log.set_xlabel("t [s]")
     log.grid(alpha=0.3, which="both")
     fig.suptitle(_title(run, "error"), fontsize=10)
-    return _save(fig, path)
+    return fig
 
 
-def plot_euler(run: RunRecord, path: Path) -> Path:
+def euler_figure(run: RunRecord) -> Figure:
     """Figs. 5/8: roll, pitch and yaw (unwrapped) in degrees."""
     euler = np.degrees(run.euler)
     fig = Figure(figsize=(8.0, 6.5), layout="constrained")
@@ -151,10 +151,10 @@ def plot_euler(run: RunRecord, path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(_title(run, "euler"), fontsize=10)
-    return _save(fig, path)
+    return fig
 
 
-def plot_inputs(run: RunRecord, path: Path) -> Path:
+def inputs_figure(run: RunRecord) -> Figure:
     """Fig. 6: applied thrust T and torques Γ, with the actuator limits as dashed lines."""
     fig = Figure(figsize=(8.0, 7.5), layout="constrained")
     axes = fig.subplots(4, 1, sharex=True)
@@ -174,10 +174,10 @@ def plot_inputs(run: RunRecord, path: Path) -> Path:
                fontsize=8)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(_title(run, "inputs"), fontsize=10)
-    return _save(fig, path)
+    return fig
 
 
-def plot_attitude_comparison(runs: list[RunRecord], path: Path, window: float = 10.0) -> Path:
+def attitude_comparison_figure(runs: list[RunRecord], window: float = 10.0) -> Figure:
     """Figs. 5 vs 8: the controllers' Euler angles over the first `window` seconds, overlaid."""
     fig = Figure(figsize=(8.0, 6.5), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
@@ -194,38 +194,44 @@ def plot_attitude_comparison(runs: list[RunRecord], path: Path, window: float = 
     axes[-1].set_xlim(0.0, window)
     names = " vs ".join(run_label(r) for r in runs)
     fig.suptitle(f"Attitude in the first {window:g} s: {names}", fontsize=10)
-    return _save(fig, path)
+    return fig
 
 
-PLOTS: dict[str, Callable[[RunRecord, Path], Path]] = {
-    "trajectory": plot_trajectory,
-    "position": plot_position,
-    "error": plot_error,
-    "euler": plot_euler,
-    "inputs": plot_inputs,
+FIGURES: dict[str, Callable[[RunRecord], Figure]] = {
+    "trajectory": trajectory_figure,
+    "position": position_figure,
+    "error": error_figure,
+    "euler": euler_figure,
+    "inputs": inputs_figure,
 }
+"""Plot kind → the function that draws it (a Figure whose lines hold the run's series)."""
 
 
-def write_run_figures(run: RunRecord, out_dir: Path) -> list[Path]:
-    """The five plots of one run; nothing for a run without samples."""
+def run_figures(run: RunRecord) -> dict[str, Figure]:
+    """The five figures of one run, by file name; none for a run without samples."""
     if len(run.t) == 0:
-        return []
-    return [plot(run, out_dir / _file_name(run, kind)) for kind, plot in PLOTS.items()]
+        return {}
+    return {_file_name(run, kind): draw(run) for kind, draw in FIGURES.items()}
+
+
+def paper_figures(runs: dict[str, RunRecord]) -> dict[str, Figure]:
+    """Every figure the given runs allow, by file name (what `write_paper_figures` saves).
+
+    The keys name the runs (a key overrides the record's own name). The proposed run gives Figs.
+    2–6, the simple run Figs. 7–8 (plus its unnumbered trajectory, position and inputs), and
+    two runs or more the first-10-s attitude comparison."""
+    named = [run if run.name == name else replace(run, name=name) for name, run in runs.items()]
+    figures: dict[str, Figure] = {}
+    for run in named:
+        figures.update(run_figures(run))
+    drawn = [run for run in named if len(run.t)]
+    if len(drawn) >= 2:
+        figures["attitude_first10s_comparison.png"] = attitude_comparison_figure(drawn)
+    return figures
 
 
 def write_paper_figures(runs: dict[str, RunRecord], out_dir: str | Path) -> list[Path]:
-    """Every figure the given runs allow, into `out_dir` (created); returns the files written.
-
-    The keys name the runs (a key overrides the record's own name). The proposed run gives Figs. 2–6, the simple run Figs. 7–8 (plus its unnumbered
-    trajectory, position and inputs), and two runs or more the first-10-s attitude comparison.
-    """
+    """`paper_figures(runs)` saved into `out_dir` (created) as PNG; returns the files written."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    named = [run if run.name == name else replace(run, name=name) for name, run in runs.items()]
-    written: list[Path] = []
-    for run in named:
-        written += write_run_figures(run, out)
-    drawn = [run for run in named if len(run.t)]
-    if len(drawn) >= 2:
-        written.append(plot_attitude_comparison(drawn, out / "attitude_first10s_comparison.png"))
-    return written
+    return [_save(fig, out / name) for name, fig in paper_figures(runs).items()]

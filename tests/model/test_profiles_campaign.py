@@ -1,5 +1,5 @@
-"""Profiles on Section IV (what issue 6 requires of `tuned`), reproducible campaign cases,
-and the campaign's three execution paths (in-process, two local workers, a Dask LocalCluster)."""
+"""Profiles on Section IV (what issue 6 requires of `tuned`), reproducible campaign cases, a
+campaign in this process (the pooled and Dask paths start processes: tests/sitl/test_campaign_workers.py)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from autopilot.control.conditions import check_gain_conditions
 from autopilot.control.controller import pack_params
 from autopilot.config.profiles import (PROFILE_NAMES, load_profile, make_controller, profile_index,
                                         profile_name)
-from auv_tools.offline.campaign import (CampaignOptions, case_run, make_case, run_campaign, summarize, tasks)
+from auv_tools.offline.campaign import CampaignOptions, case_run, make_case, run_campaign, tasks
 from auv_tools.offline.closed_loop import run_closed_loop
 from auv_tools.offline.metrics import compute_metrics
 from simulator.scenario import load_scenario
@@ -97,39 +97,6 @@ def test_cases_are_reproducible_and_draw_valid_vehicles():
     slow = make_case(11, 0, VEHICLE, SCENARIO, CampaignOptions(varying_current=True)).scenario.current
     speeds = [np.linalg.norm(slow.velocity_at(t)) for t in np.linspace(0, 300, 61)]
     assert max(speeds) <= 0.3 + 1e-12 and max(speeds) - min(speeds) > 1e-3, "the slow current should vary, within 0.3 m/s"
-
-
-def test_two_workers_give_the_in_process_results():
-    task_list = tasks(["tuned", "baseline"], 5, range(2), SHORT)
-    local = run_campaign(task_list, workers=1)
-    pooled = run_campaign(task_list, workers=2)
-    assert [(r["profile"], r["index"]) for r in pooled] == [(t[0], t[2]) for t in task_list]
-    for a, b in zip(local, pooled):
-        assert a == b, f"case {a['profile']} #{a['index']} differs between one process and two workers"
-    s = summarize(local)
-    assert set(s) == {"tuned", "baseline"} and s["tuned"]["cases"] == 2
-
-
-def test_dask_local_cluster_runs_a_case():
-    import distributed  # a runtime dependency (pyproject): its absence must fail, not skip
-    task_list = tasks(["tuned"], 5, [0], SHORT)
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
-        remote = run_campaign(task_list, dask_address=cluster.scheduler_address)
-    assert remote == run_campaign(task_list, workers=1)
-
-
-def test_auv_campaign_end_to_end(tmp_path, capsys):
-    from auv_tools.cli import main
-
-    code = main(["campaign", "--runs", "2", "--seed", "3", "--profile", "tuned", "--profile", "baseline",
-                 "--workers", "2", "--duration", "12", "--out", str(tmp_path), "--json"])
-    assert code == 0
-    out = json.loads(capsys.readouterr().out)
-    assert set(out["summary"]) == {"tuned", "baseline"}
-    assert (tmp_path / "results.csv").read_text().count("\n") == 1 + 4, "CSV: a header and one row per case"
-    for png in ("histograms.png", "worst_tuned.png", "worst_baseline.png"):
-        assert (tmp_path / png).stat().st_size > 1000, f"{png} missing or empty"
 
 
 def test_campaign_flies_a_trajectory_mission_file(tmp_path, capsys):

@@ -1,6 +1,6 @@
-"""Guidance: smoothness of the mission references, speed bound, geometry, builders; one closed loop."""
+"""Guidance: smoothness of the mission references, speed bound, geometry, builders (the flight of
+a planned mission is tests/model/test_mission_flight.py)."""
 
-import dataclasses
 import math
 import os
 
@@ -13,7 +13,6 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 from autopilot.guidance import Envelope, guided_to, guided_velocity, loiter_at, surface_from  # noqa: E402
 from autopilot.mission.items import Mission, MissionItem, waypoint_item  # noqa: E402
 from autopilot.mission.plan import build_mission_plan  # noqa: E402
-from autopilot.mission.progress import MissionProgress, ProgressKind  # noqa: E402
 from autopilot.mission.validation import Ok, validate  # noqa: E402
 
 ENV = Envelope(min_turn_radius_m=8.0, cruise_speed=0.8)
@@ -163,34 +162,3 @@ def test_builders_are_smooth_and_keep_min_speed():
     assert min(np.linalg.norm(g.sample(t).xi - [-30, 20, 10]) for t in np.arange(0, 200, 0.05)) < 0.05
     v = refs["velocity"].sample(120.0).v
     assert abs(math.atan2(v[1], v[0]) + math.pi / 2) < 1e-6
-
-
-def test_closed_loop_flies_waypoint_mission():
-    """The paper controller on the simulated vehicle flies a small mission: every item reached in order."""
-    from auv_tools.offline.closed_loop import run_closed_loop
-    from autopilot.config import load_autopilot_config
-    from autopilot.control.conditions import max_admissible_speed
-    from autopilot.geometry import euler_to_quat
-    from simulator.scenario import load_scenario
-    from simulator.vehicle import load_vehicle
-
-    params = load_autopilot_config().controller
-    env = Envelope(min_turn_radius_m=10.0, cruise_speed=0.7).limited_by(max_admissible_speed(params))
-    items = [waypoint_item(0, [40, 0, 5]), waypoint_item(1, [60, 40, 5]), waypoint_item(2, [20, 60, 8])]
-    v = validate(items, env)
-    assert isinstance(v, Ok), v
-    plan = build_mission_plan(v.mission, env, [0.0, 0.0, 5.0], 0.0)
-    scenario = load_scenario("config/scenarios/calm.toml")
-    scenario = dataclasses.replace(scenario, xi0=np.array([-1.0, 1.0, 5.5]), q0=euler_to_quat(0, 0, 0.2),
-                                   v0=np.array([0.6, 0.0, 0.0]))
-    rec = run_closed_loop(params, load_vehicle(), scenario, duration=plan.items[-1].t + 20.0,
-                          reference=plan.reference)
-    assert not rec.diverged
-    progress = MissionProgress(plan)
-    events = [e for t, x in zip(rec.t, rec.xi) for e in progress.update(t, x)]
-    reached = [e.seq for e in events if e.kind is ProgressKind.REACHED]
-    assert reached == [0, 1, 2], f"reached {reached}, missed {progress.missed}"
-    for it in plan.items:
-        closest = np.linalg.norm(rec.xi - it.point, axis=1).min()
-        assert closest < 1.0, f"item {it.seq}: closest approach {closest:.2f} m"
-    assert rec.err[len(rec.err) // 2:].max() < 0.5, "tracking error after the transient"

@@ -1,4 +1,5 @@
-"""Open-loop replay: a hand-computed first step, the output layout, and rejected inputs."""
+"""Model tier: the simulator's open-loop replay — a hand-computed first step, the output layout,
+and rejected inputs."""
 
 from __future__ import annotations
 
