@@ -102,17 +102,21 @@ def _solve_leg(x, y, psi, kappa, goal, env: Envelope):
         grid = np.linspace(0.0, 2.0 * math.pi, 145)
         vals = [g(p) for p in grid]
         for a, b, ga, gb in zip(grid[:-1], grid[1:], vals[:-1], vals[1:]):
-            if math.isnan(ga) or math.isnan(gb) or abs(ga) > 1.0 or abs(gb) > 1.0:
+            if math.isnan(ga) or abs(ga) > 1.0:
                 continue
-            if ga == 0.0 or ga * gb < 0.0:
-                p = a if ga == 0.0 else brentq(g, a, b, xtol=1e-13)
-                pieces = make(p)
-                ex, ey, epsi, L = _end_pose(x, y, psi, pieces)
-                h = goal.heading_from(ex, ey)
-                if h is not None and abs(wrap(h[0] - epsi)) < 1e-6:
-                    if best is None or L + h[1] < best[2]:
-                        best = (pieces, h[1], L + h[1])
-                break
+            if abs(ga) < 1e-12:                           # on the goal's bearing already
+                p = a
+            elif math.isnan(gb) or abs(gb) > 1.0 or ga * gb > 0.0:
+                continue
+            else:                                         # the bearing is crossed in [a, b]
+                p = brentq(g, a, b, xtol=1e-13)
+            pieces = make(p)
+            ex, ey, epsi, L = _end_pose(x, y, psi, pieces)
+            h = goal.heading_from(ex, ey)
+            if h is not None and abs(wrap(h[0] - epsi)) < 1e-6:
+                if best is None or L + h[1] < best[2]:
+                    best = (pieces, h[1], L + h[1])
+            break
     if best is None:
         raise PlanError("no turn-then-straight path reaches the goal from here")
     return best[0], best[1]
@@ -148,8 +152,17 @@ class PathBuilder:
         self.depth.add(s0, s1, z)
         self._depth_from = max(s1, s0)
 
-    def to_point(self, p) -> None:
-        pieces, d = _solve_leg(self.path.x, self.path.y, self.path.psi, self.path.kappa, _PointGoal(p), self.env)
+    def to_point(self, p, *, come_around: bool = False) -> None:
+        """Turn and run to `p`. A point too close to turn onto from here (inside both turning
+        circles, or where the vehicle is) is a PlanError, or with `come_around` is reached after
+        running straight on for `min_leg_m` first: a torpedo overshoots and comes back."""
+        try:
+            pieces, d = _solve_leg(self.path.x, self.path.y, self.path.psi, self.path.kappa, _PointGoal(p), self.env)
+        except PlanError:
+            if not come_around:
+                raise
+            self.path.add(self.env.min_leg_m, 0.0)
+            pieces, d = _solve_leg(self.path.x, self.path.y, self.path.psi, self.path.kappa, _PointGoal(p), self.env)
         self._apply(pieces)
         self.path.add(d, 0.0)
 

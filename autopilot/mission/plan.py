@@ -71,7 +71,7 @@ def build_mission_plan(mission: Mission, envelope: Envelope, position, heading: 
                 marks.append((item.seq, c, "do", b.s, 0.0))
                 continue
             if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-                b.to_point(home)
+                b.to_point(home, come_around=True)
                 b.depth_to(home[2], b.s)
                 marks.append((item.seq, c, "point", b.s, env.acceptance_radius_m))
                 b.circle_here(env.min_turn_radius_m, 1.0)
@@ -79,7 +79,7 @@ def build_mission_plan(mission: Mission, envelope: Envelope, position, heading: 
                 break
             p = item_position_ned(item, origin)
             if c == M.MAV_CMD_NAV_WAYPOINT:
-                b.to_point(p)
+                b.to_point(p, come_around=True)
                 b.depth_to(p[2], b.s)
                 marks.append((item.seq, c, "point", b.s, item.param2 or env.acceptance_radius_m))
                 continue
@@ -98,7 +98,7 @@ def build_mission_plan(mission: Mission, envelope: Envelope, position, heading: 
                 break
         if not open_ended:
             if end_action == "rtl":
-                b.to_point(home)
+                b.to_point(home, come_around=True)
                 b.depth_to(home[2], b.s)
             elif end_action == "surface":
                 b.depth_to(0.0, b.s)

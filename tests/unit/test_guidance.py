@@ -10,7 +10,8 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
-from autopilot.guidance import Envelope, guided_to, guided_velocity, loiter_at, surface_from  # noqa: E402
+from autopilot.guidance import (Envelope, PathBuilder, PlanError, guided_to, guided_velocity, loiter_at,  # noqa: E402
+                                surface_from)
 from autopilot.mission.items import Mission, MissionItem, waypoint_item  # noqa: E402
 from autopilot.mission.plan import build_mission_plan  # noqa: E402
 from autopilot.mission.validation import Ok, validate  # noqa: E402
@@ -125,6 +126,26 @@ def test_start_inside_turn_circle_of_first_waypoint():
     m = Mission.of([waypoint_item(0, [3, 6, 2]), waypoint_item(1, [60, 6, 2])])
     p = build_mission_plan(m, ENV, [0, 0, 2], 0.0)
     assert np.linalg.norm(p.reference.sample(p.items[0].t).xi - [3, 6, 2]) < 1e-3
+
+
+@pytest.mark.parametrize("ahead, abeam, heading", [(0.0, 0.0, 0.0), (-3.0, 2.5, -0.7), (-1.0, 0.2, 0.0)])
+def test_a_waypoint_too_close_to_turn_onto_is_reached_after_coming_around(ahead, abeam, heading):
+    """On top of the first waypoint (a mission restarted there) or inside both turning circles:
+    no turn-then-straight leg reaches it, so the plan runs on and comes back through it."""
+    wp = np.array([40.0, 0.0, 5.0])
+    m = Mission.of([waypoint_item(0, wp), waypoint_item(1, [40.0, 60.0, 5.0])])
+    start = wp + [ahead, abeam, 0.0]
+    with pytest.raises(PlanError):
+        PathBuilder(start, heading, ENV, 0.8).to_point(wp)
+    p = build_mission_plan(m, ENV, start, heading)
+    assert np.linalg.norm(p.items[0].point - wp) < 1e-6 and p.items[0].s > ENV.min_leg_m
+    assert np.linalg.norm(p.reference.sample(p.items[1].t).xi - [40.0, 60.0, 5.0]) < 1e-3
+
+
+def test_a_waypoint_dead_ahead_is_a_straight_run():
+    b = PathBuilder([36.25, 0.0, 5.0], 0.0, ENV, 0.8)
+    b.to_point([40.0, 0.0, 5.0])
+    assert abs(b.s - 3.75) < 1e-9, "already on its bearing: no turn, 3.75 m straight on"
 
 
 def test_rtl_and_end_actions():
