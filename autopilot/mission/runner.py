@@ -94,6 +94,10 @@ class MissionRunner:
         self.protocol.current_seq = self.progress.current_seq
         return plan.reference
 
+    def flying_from(self, first: int) -> bool:
+        """Whether the plan in progress flies the mission from item `first` and is not done."""
+        return self.progress is not None and self.progress.plan.start_seq == first and not self.progress.finished
+
     @property
     def end_action(self) -> str | None:
         """The end action of the plan flown (None before one is planned)."""

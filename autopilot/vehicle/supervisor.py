@@ -191,9 +191,13 @@ class Supervisor:
         return Outcome.ok()
 
     def mission_start(self, first: int) -> Outcome:
-        """MAV_CMD_MISSION_START: AUTO from item `first` (from the start when AUTO is entered anew)."""
+        """MAV_CMD_MISSION_START: AUTO from item `first`. While AUTO already flies the mission
+        from that item it goes on (as ArduPilot's default MIS_RESTART = 0 resumes): a ground
+        station's "start" after its "mode AUTO" must not fly the first legs again."""
         if not self.mission_valid():
             return Outcome.refused("Mode refused: no mission to start")
+        if self.modes.mode is Mode.AUTO and self.runner.flying_from(first):
+            return Outcome.ok()
         problem = self.runner.select(first)
         if problem:
             return Outcome.refused(f"Mission start refused: {problem}")

@@ -265,6 +265,22 @@ def test_auto_flies_the_uploaded_mission_and_reports_progress():
     assert "mission complete: loiter: mode LOITER" in texts(events)
 
 
+def test_mission_start_in_auto_goes_on_from_the_same_item_and_restarts_from_another():
+    sup, view, events = make()
+    sup.runner.items = _waypoints()
+    view.receive(sup, 0.0, xi=(0.0, 0.0, 5.0))
+    sup.handle(Arm())
+    sup.handle(SetMode(int(Mode.AUTO)))
+    flying = sup.core.reference
+    view.receive(sup, 20.0, xi=(16.0, 0.0, 5.0))
+    assert sup.handle(StartMission(0)).accepted and sup.core.reference is flying, \
+        "start after mode AUTO resumes (MIS_RESTART = 0), it does not fly the first leg again"
+    assert sup.handle(StartMission(1)).accepted and sup.core.reference is not flying
+    assert sup.runner.progress.plan.start_seq == 1
+    out = sup.handle(StartMission(7))
+    assert not out.accepted and "item 7 is not in the mission of 2" in out.reason, out
+
+
 def test_a_new_mission_that_cannot_be_planned_falls_back_to_loiter(monkeypatch):
     sup, view, events = make()
     sup.runner.items = _waypoints()
