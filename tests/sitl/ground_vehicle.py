@@ -1,5 +1,5 @@
-"""A simulated vehicle for the ground-tool tests: `auv-sim run --lockstep --speed max` (listening)
-and `auv-autopilot` (connecting to it, in lockstep) on free loopback ports, with one GCS link
+"""A simulated vehicle for the ground-tool tests: `auv-sim run --lockstep` (listening; as fast as
+it goes, or paced by `speed`) and `auv-autopilot` (connecting to it, in lockstep) on free loopback ports, with one GCS link
 toward a free UDP port where the ground tool under test listens. The autopilot's state
 directory (parameter file, mission store) and tlog are in a temporary directory, never in
 config/ nor the operator's state directory."""
@@ -21,11 +21,11 @@ AUV = [str(Path(sys.executable).with_name("auv"))] if Path(sys.executable).with_
 class GroundVehicle:
     """Both processes; `gcs_port` is where the autopilot's GCS link sends."""
 
-    def __init__(self, tmp: Path, extra_autopilot_args: list[str] | None = None):
+    def __init__(self, tmp: Path, extra_autopilot_args: list[str] | None = None, speed: float | None = None):
         self.tmp = tmp
         self.gcs_port = free_port("mavlink")
         self.tlog = tmp / "gcs.tlog"
-        spec = FlightSpec(layout="sim-listens", lockstep=True, speed=None, duration=None, mission=None,
+        spec = FlightSpec(layout="sim-listens", lockstep=True, speed=speed, duration=None, mission=None,
                           arm=False, scenario=SCENARIO_DIR / "calm.toml",
                           state_dir=tmp,
                           autopilot_args=["--gcs", f"udpout:127.0.0.1:{self.gcs_port}",

@@ -17,6 +17,7 @@ from ground_vehicle import REPO, GroundVehicle, auv
 
 BOX = REPO / "config" / "missions" / "box.toml"
 REACH_TOLERANCE_M = 8.0     # acceptance radius (3 m) + the wall-clock lag of 5 Hz telemetry in lockstep
+PACED = 10.0                # simulated s per wall s where positions are judged: 0.2 s of telemetry lag is 1.6 m
 
 
 @pytest.fixture
@@ -26,12 +27,20 @@ def vehicle(tmp_path):
     v.close()
 
 
+@pytest.fixture
+def paced_vehicle(tmp_path):
+    v = GroundVehicle(tmp_path, speed=PACED).start()
+    yield v
+    v.close()
+
+
 def ok(result, what: str):
     assert result.returncode == 0, f"{what}: exit {result.returncode}, wanted 0\nstdout:\n{result.stdout}\nstderr:\n{result.stderr}"
     return result
 
 
-def test_cli_uploads_flies_and_reports_every_waypoint_in_order(vehicle, tmp_path):
+def test_cli_uploads_flies_and_reports_every_waypoint_in_order(paced_vehicle, tmp_path):
+    vehicle = paced_vehicle
     url = ["--connect", vehicle.gcs_url, "--timeout", "10"]
     sent = mf.read_mission(BOX)
 
