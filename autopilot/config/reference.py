@@ -47,7 +47,8 @@ passes silently), then the rules that tie several keys together:
 - `rates.inner_hz` is an integer multiple of `rates.control_hz`;
 - `failsafe.stale_state_timeout` covers at least two control periods (2 / `control_hz`);
 - `[mission]` is a valid envelope (autopilot.guidance.envelope): `min_depth_m < max_depth_m`,
-  `min_speed <= cruise_speed <= max_speed · cos(max_climb_angle_deg)`.
+  `min_speed <= cruise_speed <= max_speed` and `min_speed <= max_speed · cos(max_climb_angle_deg)`
+  (every climb within the limit can be flown: climbs are flown slower so |v_r| <= max_speed).
 
 An error names the file, the line and the key, e.g.
 `config/autopilot.toml:28: gains.k_p1 must be in [0.01, 100], got -1.0`. A PARAM_SET over

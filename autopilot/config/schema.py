@@ -318,8 +318,8 @@ SECTIONS: tuple[Section, ...] = (
                 POSITIVE, "m"),
             num("min_speed", "c_v: |v_r| never drops below it", _ENV.min_speed, POSITIVE, "m/s"),
             num("max_speed", "sup |v_r| (capped by the gain conditions (38))", _ENV.max_speed, POSITIVE, "m/s"),
-            num("cruise_speed", "horizontal speed until DO_CHANGE_SPEED; min_speed <= cruise_speed <= "
-                                "max_speed cos(max_climb_angle_deg)", _ENV.cruise_speed, POSITIVE, "m/s"),
+            num("cruise_speed", "horizontal speed until DO_CHANGE_SPEED (climbs are flown slower); "
+                                "min_speed <= cruise_speed <= max_speed", _ENV.cruise_speed, POSITIVE, "m/s"),
             num("max_climb_angle_deg", "path angle of depth changes", _ENV.max_climb_angle_deg,
                 Range(0.0, 60.0, lo_open=True, hi_open=True), "deg"),
             num("acceptance_radius_m", "for NAV_WAYPOINT param2 = 0", _ENV.acceptance_radius_m, POSITIVE, "m"),

@@ -17,7 +17,12 @@ class Envelope:
     """What missions and the references built from them must respect (SI; depths positive down).
 
     max_speed is the largest |v_r| (3-D) the controller accepts: at most
-    `autopilot.control.conditions.max_admissible_speed(params)` (use `limited_by`)."""
+    `autopilot.control.conditions.max_admissible_speed(params)` (use `limited_by`). Speeds are
+    commanded horizontally (cruise_speed, DO_CHANGE_SPEED) up to max_speed; where the path
+    climbs or dives, the reference flies slower horizontally so that |v_r| stays within
+    max_speed (autopilot.guidance.planner.PathBuilder). min_speed must stay below what the
+    steepest climb leaves (max_speed·cos(max_climb_angle)), so every leg within the climb
+    limit can be flown."""
 
     min_depth_m: float = 0.0
     max_depth_m: float = 50.0
@@ -25,7 +30,7 @@ class Envelope:
     min_turn_radius_m: float = 8.0        # m, also the default loiter radius
     min_speed: float = 0.3                # m/s, c_v: |v_r| never drops below it
     max_speed: float = 1.0                # m/s, sup |v_r|
-    cruise_speed: float = 0.8             # m/s, horizontal speed until DO_CHANGE_SPEED
+    cruise_speed: float = 0.8             # m/s, horizontal speed until DO_CHANGE_SPEED (level legs)
     max_climb_angle_deg: float = 15.0     # path angle of depth changes
     acceptance_radius_m: float = 3.0      # default for NAV_WAYPOINT param2 = 0
     transition_length_m: float = 4.0     # m of path over which curvature is blended in/out
@@ -42,11 +47,13 @@ class Envelope:
             problems.append("max_range_m must be > 0")
         if not self.min_turn_radius_m > 0:
             problems.append("min_turn_radius_m must be > 0")
-        if not 0 < self.min_speed <= self.cruise_speed <= self.max_horizontal_speed + 1e-12:
-            problems.append(f"need 0 < min_speed <= cruise_speed <= max_speed·cos(max_climb_angle) "
-                            f"= {self.max_horizontal_speed:.3f} m/s")
+        if not 0 < self.min_speed <= self.cruise_speed <= self.max_speed:
+            problems.append("need 0 < min_speed <= cruise_speed <= max_speed")
         if not 0 < self.max_climb_angle_deg < 60:
             problems.append("max_climb_angle_deg must be in (0, 60)")
+        elif not self.min_speed <= self.climb_speed(self.tan_climb) + 1e-12:
+            problems.append(f"need min_speed <= max_speed·cos(max_climb_angle) = "
+                            f"{self.climb_speed(self.tan_climb):.3f} m/s (the slowest a climb can be flown)")
         for name in ("acceptance_radius_m", "transition_length_m", "depth_blend_m", "speed_change_accel"):
             if not getattr(self, name) > 0:
                 problems.append(f"{name} must be > 0")
@@ -59,10 +66,9 @@ class Envelope:
     def tan_climb(self) -> float:
         return math.tan(math.radians(self.max_climb_angle_deg))
 
-    @property
-    def max_horizontal_speed(self) -> float:
-        """Horizontal speed whose 3-D speed stays within max_speed at the steepest climb."""
-        return self.max_speed * math.cos(math.radians(self.max_climb_angle_deg))
+    def climb_speed(self, slope: float) -> float:
+        """The largest horizontal speed on a path of depth slope dz/ds: |v_r| = u √(1 + slope²) ≤ max_speed."""
+        return self.max_speed / math.sqrt(1.0 + slope * slope)
 
     @property
     def min_leg_m(self) -> float:
@@ -80,5 +86,4 @@ class Envelope:
     def limited_by(self, max_admissible_speed: float) -> "Envelope":
         """This envelope with max_speed capped by the gain conditions (38)."""
         cap = min(self.max_speed, max_admissible_speed)
-        return replace(self, max_speed=cap, cruise_speed=min(self.cruise_speed, cap * math.cos(
-            math.radians(self.max_climb_angle_deg))))
+        return replace(self, max_speed=cap, cruise_speed=min(self.cruise_speed, cap))

@@ -225,6 +225,13 @@ class SpeedProfile:
         self.changes: list[tuple[float, float, float, float, float]] = []  # (t0, s0, ua, ub, tau)
         self._t_end, self._s_end, self.u_end = 0.0, 0.0, self.u0
 
+    def change_length(self, ua: float, ub: float) -> float:
+        """Arc length a change from speed ua to ub takes."""
+        return 0.5 * (ua + ub) * self._duration(ua, ub)
+
+    def _duration(self, ua: float, ub: float) -> float:
+        return max(abs(ub - ua) / self.accel, self.min_duration)
+
     def change_at(self, s: float, u: float) -> None:
         """From arc length s (or when the last change ends, if later) go to speed u."""
         u = float(u)
@@ -234,7 +241,7 @@ class SpeedProfile:
         if s > s_cur:
             t += (s - s_cur) / ua
             s_cur = s
-        tau = max(abs(u - ua) / self.accel, self.min_duration)
+        tau = self._duration(ua, u)
         self.changes.append((t, s_cur, ua, u, tau))
         self._t_end, self._s_end, self.u_end = t + tau, s_cur + 0.5 * (ua + u) * tau, u
         self._t0s = [c[0] for c in self.changes]
@@ -283,10 +290,14 @@ class PathReference:
     """A Reference (autopilot.control.reference) over a horizontal path, depth and speed profile;
     plan time 0 is vehicle time `t0`."""
 
-    def __init__(self, path: HorizontalPath, depth: DepthProfile, speed: SpeedProfile, t0: float = 0.0):
+    def __init__(self, path: HorizontalPath, depth: DepthProfile, speed: SpeedProfile, t0: float = 0.0,
+                 max_speed: float | None = None):
+        """`max_speed`: sup |v_r| when the caller knows it (the speeds flown on each depth ramp);
+        otherwise bounded by the fastest speed at the steepest slope."""
         self.path, self.depth, self.speed, self.t0 = path, depth, speed, float(t0)
         self._min_speed = min(speed.speeds)
-        self._max_speed = max(speed.speeds) * math.sqrt(1.0 + depth.max_slope() ** 2)
+        self._max_speed = (max(speed.speeds) * math.sqrt(1.0 + depth.max_slope() ** 2)
+                           if max_speed is None else float(max_speed))
 
     @property
     def max_speed(self) -> float:

@@ -124,15 +124,24 @@ def _solve_leg(x, y, psi, kappa, goal, env: Envelope):
 
 # -- the plan builder -----------------------------------------------------------------------
 class PathBuilder:
-    """A path (horizontal curvature, depth and speed profiles) built leg by leg from a pose."""
+    """A path (horizontal curvature, depth and speed profiles) built leg by leg from a pose.
+
+    Speeds are commanded horizontally (`speed`, then `speed_from`); `reference` flies them
+    slower where the path climbs or dives, so that |v_r| = u √(1 + z'²) stays within the
+    envelope's max_speed: a slow-down ends where a depth ramp begins, and the commanded speed
+    comes back where it ends."""
 
     def __init__(self, position, heading: float, env: Envelope, speed: float):
         p = np.asarray(position, dtype=float)
         self.env = env
         self.path = HorizontalPath(p[0], p[1], heading)
         self.depth = DepthProfile(p[2], env.depth_blend_m)
-        self.speed = SpeedProfile(speed, env.speed_change_accel)
+        self._speeds: list[tuple[float, float]] = [(0.0, float(speed))]   # (from arc length s, u)
         self._depth_from = 0.0
+
+    def speed_from(self, s: float, u: float) -> None:
+        """Fly horizontal speed u from arc length s on (a DO_CHANGE_SPEED item)."""
+        self._speeds.append((float(s), float(u)))
 
     @property
     def s(self) -> float:
@@ -185,11 +194,47 @@ class PathBuilder:
         self.path.add(math.inf)
 
     def reference(self, t0: float) -> PathReference:
-        return PathReference(self.path, self.depth, self.speed, t0)
+        speed, top = self._speed_profile()
+        return PathReference(self.path, self.depth, speed, t0, max_speed=top)
+
+    def _speed_profile(self) -> tuple[SpeedProfile, float]:
+        """The commanded speeds held under each depth ramp's climb speed; (profile, sup |v_r|)."""
+        events: dict[float, list[tuple[str, float, float]]] = {}
+        for s, u in self._speeds:
+            events.setdefault(s, []).append(("speed", u, 0.0))
+        for s0, s1, z0, z1, b in self.depth.ramps:
+            slope = abs(z1 - z0) / ((s1 - s0) - b)            # the ramp's steepest, between its blends
+            events.setdefault(s1, []).append(("level", 0.0, 0.0))
+            events.setdefault(s0, []).append(("climb", self.env.climb_speed(slope), slope))
+        profile: SpeedProfile | None = None
+        command, cap, slope, target, top = 0.0, math.inf, 0.0, 0.0, 0.0
+        for s in sorted(events):
+            climbs = False
+            for kind, value, ramp_slope in sorted(events[s], key=lambda e: e[0] != "level"):
+                if kind == "speed":
+                    command = value
+                elif kind == "level":
+                    cap, slope = math.inf, 0.0
+                else:
+                    cap, slope, climbs = value, ramp_slope, True
+            new = min(command, cap)
+            top = max(top, new * math.sqrt(1.0 + slope * slope))
+            if profile is None:
+                profile = SpeedProfile(new, self.env.speed_change_accel)
+            elif new != target:
+                slow_down_first = climbs and new < target
+                profile.change_at(max(0.0, s - profile.change_length(target, new)) if slow_down_first else s, new)
+            target = new
+        for s0, s1, z0, z1, b in self.depth.ramps:
+            u = profile.at(profile.time_at(s0))[1]
+            if u * math.sqrt(1.0 + (abs(z1 - z0) / ((s1 - s0) - b)) ** 2) > self.env.max_speed * (1.0 + 1e-9):
+                raise PlanError(f"the reference cannot slow to its climb speed before the depth change "
+                                f"{s0:.1f} m along the path (a speed change just before it)")
+        return profile, top
 
 
 def clamp_speed(u: float, env: Envelope) -> float:
-    return min(max(float(u), env.min_speed), env.max_horizontal_speed)
+    return min(max(float(u), env.min_speed), env.max_speed)
 
 
 # -- builders for the modes -----------------------------------------------------------------

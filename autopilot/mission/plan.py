@@ -67,7 +67,7 @@ def build_mission_plan(mission: Mission, envelope: Envelope, position, heading: 
             c = item.command
             if c == M.MAV_CMD_DO_CHANGE_SPEED:
                 if item.param2 != -1.0:
-                    b.speed.change_at(b.s, clamp_speed(env.cruise_speed if item.param2 == -2.0 else item.param2, env))
+                    b.speed_from(b.s, clamp_speed(env.cruise_speed if item.param2 == -2.0 else item.param2, env))
                 marks.append((item.seq, c, "do", b.s, 0.0))
                 continue
             if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -109,5 +109,5 @@ def build_mission_plan(mission: Mission, envelope: Envelope, position, heading: 
     items = []
     for seq, c, kind, s, acc in marks:
         point = ref.position_at_s(s) if kind == "point" else None
-        items.append(PlanItem(seq, c, point, s, b.speed.time_at(s), float(acc)))
+        items.append(PlanItem(seq, c, point, s, ref.speed.time_at(s), float(acc)))
     return MissionPlan(ref, tuple(items), start_seq, end_action)

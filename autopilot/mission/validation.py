@@ -71,10 +71,10 @@ def _check_item(item: MissionItem, env: Envelope, origin: GeodeticOrigin | None)
         for name in ("param1", "param2", "param3"):
             _finite(item, name, getattr(R, f"MAV_MISSION_INVALID_{name.upper()}"), "speed change value")
         s = item.param2
-        if s not in (-1.0, -2.0) and not env.min_speed <= s <= env.max_horizontal_speed + 1e-6:
+        if s not in (-1.0, -2.0) and not env.min_speed <= s <= env.max_speed + 1e-6:
             raise _Reject(R.MAV_MISSION_INVALID_PARAM2, item.seq,
-                          f"speed {s:g} m/s is outside [{env.min_speed:g}, {env.max_horizontal_speed:.3g}] m/s "
-                          f"(min speed; max admissible speed {env.max_speed:g} m/s at the steepest climb)")
+                          f"speed {s:g} m/s is outside [{env.min_speed:g}, {env.max_speed:.3g}] m/s "
+                          f"(min speed; the largest admissible |v_r|: climbs are flown slower)")
         return None
     if c == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         return None

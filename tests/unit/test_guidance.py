@@ -79,6 +79,40 @@ def test_speed_stays_within_min_and_max(plan, dense):
     assert lateral.max() <= ENV.cruise_speed ** 2 / ENV.min_turn_radius_m * 1.001
 
 
+def test_climbs_are_flown_slower_so_the_speed_stays_within_the_envelope():
+    """DO_CHANGE_SPEED to the largest admissible speed, then a climb and a dive between level
+    legs: accepted; level legs fly it, depth changes fly slower horizontally, |v_r| ≤ max_speed."""
+    items = [speed_item(0, ENV.max_speed), waypoint_item(1, [40, 0, 5]), waypoint_item(2, [90, 0, 15]),
+             waypoint_item(3, [90, 60, 15]), waypoint_item(4, [30, 60, 5])]
+    v = validate(items, ENV)
+    assert isinstance(v, Ok), v
+    plan = build_mission_plan(v.mission, ENV, [0.0, 0.0, 5.0], 0.0)
+    ts, d = samples(plan.reference, plan.items[-1].t, dt=0.05)
+    speed = np.linalg.norm(d["v"], axis=1)
+    horizontal = np.linalg.norm(d["v"][:, :2], axis=1)
+    climbing = np.abs(d["v"][:, 2]) > 1e-6
+    assert speed.max() <= ENV.max_speed * (1 + 1e-9), f"|v_r| up to {speed.max():.4f} m/s"
+    assert plan.reference.max_speed <= ENV.max_speed * (1 + 1e-9)
+    level = (~climbing) & (ts > 60.0)
+    assert np.isclose(horizontal[level].max(), ENV.max_speed), "level legs fly the commanded speed"
+    slope = ENV.tan_climb
+    assert horizontal[climbing].min() >= ENV.climb_speed(slope) - 1e-9, "never slower than the steepest climb needs"
+    assert horizontal[climbing].max() < ENV.max_speed - 1e-3, "climbs are flown slower"
+
+
+def test_the_papers_own_mission_is_accepted():
+    """Section IV over MAVLink: DO_CHANGE_SPEED 1 m/s, a level loiter of 20 m radius centred 20 m
+    west of the origin (the reference turns to port from the origin)."""
+    items = [speed_item(0, 1.0), waypoint_item(1, [0.0, -20.0, 0.0], command=M.MAV_CMD_NAV_LOITER_UNLIM,
+                                               param3=-20.0)]
+    assert isinstance(validate(items, ENV), Ok)
+
+
+def test_an_envelope_too_slow_to_climb_is_refused():
+    with pytest.raises(ValueError, match="slowest a climb can be flown"):
+        Envelope(min_speed=0.98, cruise_speed=0.99, max_speed=1.0, max_climb_angle_deg=15.0)
+
+
 def test_plan_starts_at_vehicle_and_passes_waypoints(plan):
     ref = plan.reference
     s0 = ref.sample(0.0)
