@@ -63,7 +63,8 @@ class Geodetic:
 class GcsConfig:
     heartbeat_timeout: float          # s wall: no GCS HEARTBEAT for this long → gcs_lost
     loss_action: str                  # one of GCS_LOSS_ACTIONS
-    rates: dict[str, float]           # Hz per stream of STREAMS (0: off until requested)
+    rates: dict[str, float]           # Hz of vehicle time per stream of STREAMS (0: off until requested)
+    max_cycle_hz: float = 50.0        # telemetry cycles per wall second and link, at most
 
 
 def _default(key: str) -> Any:
@@ -73,7 +74,7 @@ def _default(key: str) -> Any:
 DEFAULT_GEODETIC = Geodetic(_default("geodetic.origin_lat_deg"), _default("geodetic.origin_lon_deg"),
                             _default("geodetic.origin_alt_m"))
 DEFAULT_GCS = GcsConfig(_default("gcs.heartbeat_timeout"), _default("gcs.loss_action"),
-                        {name: _default(f"gcs.rates.{name}") for name in STREAMS})
+                        {name: _default(f"gcs.rates.{name}") for name in STREAMS}, _default("gcs.max_cycle_hz"))
 
 
 @dataclass(frozen=True)
@@ -155,7 +156,7 @@ def build_config(v: Mapping[str, Any], source: str) -> AutopilotConfig:
     geodetic = Geodetic(lat_deg=v["geodetic.origin_lat_deg"], lon_deg=v["geodetic.origin_lon_deg"],
                         alt_m=v["geodetic.origin_alt_m"])
     gcs = GcsConfig(heartbeat_timeout=v["gcs.heartbeat_timeout"], loss_action=v["gcs.loss_action"],
-                    rates=_fields(v, "gcs.rates"))
+                    rates=_fields(v, "gcs.rates"), max_cycle_hz=v["gcs.max_cycle_hz"])
     return AutopilotConfig(controller=controller_params(v), rates=rates, failsafes=failsafes, source=source,
                            geodetic=geodetic, gcs=gcs, mission=mission, profile=v["controller.profile"],
                            values=dict(v))

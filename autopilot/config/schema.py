@@ -33,7 +33,7 @@ CONFIG_PROFILE_DEFAULT = "tuned"
 GCS_LOSS_ACTIONS = ("continue", "loiter", "surface")
 STREAMS = ("sys_status", "attitude", "attitude_quaternion", "local_position_ned", "global_position_int",
            "gps_global_origin", "home_position", "position_target_local_ned", "actuator_output_status",
-           "named_value_float", "mission_current", "extended_sys_state")
+           "named_value_float", "mission_current", "extended_sys_state", "nav_controller_output")
 """Telemetry streams of the GCS links ([gcs.rates], docs/gcs.md)."""
 LAWS = ("proposed", "simple")
 PROFILE_KINDS = ("tracking", "baseline")
@@ -300,13 +300,16 @@ SECTIONS: tuple[Section, ...] = (
             num("origin_alt_m", "altitude of the NED origin above the WGS-84 ellipsoid (the sea surface)",
                 0.0, Range(-500.0, 9000.0), "m"),
             required=False),
-    section("gcs", "autopilot", "Ground-station links (docs/gcs.md), on the wall clock even in lockstep.",
+    section("gcs", "autopilot", "Ground-station links (docs/gcs.md). Telemetry runs on the vehicle's clock; "
+                                "the heartbeat, GCS loss and the protocols' timeouts on the wall clock.",
             num("heartbeat_timeout", "no GCS HEARTBEAT for this long (wall clock) -> gcs_lost", 5.0,
                 Range(0.5, 600.0), "s", mavlink="FS_GCS_TMO", mav_index=29),
             choice("loss_action", "on gcs_lost", GCS_LOSS_ACTIONS, "continue", mavlink="FS_GCS_ACT", mav_index=30),
+            num("max_cycle_hz", "telemetry cycles per wall-clock second and link at most: above it (a fast "
+                                "lockstep run) whole cycles are skipped, never split", 50.0, Range(1.0, 200.0), "Hz"),
             required=False),
-    section("gcs.rates", "autopilot", "Hz per telemetry stream and per link (MAV_CMD_SET_MESSAGE_INTERVAL "
-                                      "overrides them per link); 0: off until requested.",
+    section("gcs.rates", "autopilot", "Hz per telemetry stream and per link, per second of vehicle time "
+                                      "(MAV_CMD_SET_MESSAGE_INTERVAL overrides them per link); 0: off until requested.",
             *(num(name, f"rate of the {name.upper()} stream", 1.0, Range(0.0, 50.0), "Hz") for name in STREAMS),
             required=False),
     section("mission", "autopilot", "The envelope missions and the references built from them must respect "

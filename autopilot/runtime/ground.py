@@ -1,10 +1,11 @@
-"""The ground segment inside the process: GCS links on the wall clock (docs/gcs.md).
+"""The ground segment inside the process: GCS links (docs/gcs.md).
 
 It opens the GCS links (and the shared .tlog), reads each link when its descriptor is
-readable, polls the service at 100 Hz for heartbeats, telemetry, GCS-loss detection and the
-mission protocol's re-requests, and builds the telemetry `Snapshot` from the supervisor, the
-control core, the vehicle link and the loops' statistics. Events (text and mission progress)
-reach the ground stations through `publish`.
+readable, polls the service at 100 Hz of wall time for heartbeats, GCS-loss detection and the
+mission protocol's re-requests, and for the telemetry due on the vehicle's clock. A telemetry
+cycle reads one control tick — the state it answered, its reference and command — into a
+`Snapshot` stamped with that state's vehicle time (docs/gcs.md, "Time base"). Events (text and
+mission progress) reach the ground stations through `publish`.
 """
 
 from __future__ import annotations
@@ -35,7 +36,9 @@ class GroundSegment:
                  params_path: Path | None, tlog_path: Path | None):
         self.supervisor, self.link, self.scheduler = supervisor, link, scheduler
         self._boot = time.monotonic()
-        self._tlog = Tlog(tlog_path) if tlog_path is not None else None
+        self._unix_at_zero: float | None = None     # Unix time of vehicle time 0, for the tlog's stamps
+        self._last_vehicle_time = 0.0
+        self._tlog = Tlog(tlog_path, self._tlog_time) if tlog_path is not None else None
         self.links = [GcsLink(url, sysid, compid, self._tlog) for url in urls]
         self.service = GcsService(self.links, config, params, supervisor, self.snapshot, on_params,
                                   sysid=sysid, compid=compid, params_path=params_path,
@@ -49,14 +52,34 @@ class GroundSegment:
         else:
             self.service.mission_event(event)
 
+    # -- the time base ---------------------------------------------------------------------------------
+    def vehicle_time(self) -> float | None:
+        """s on the vehicle's clock of the latest control tick (None before the first state)."""
+        r = self.supervisor.core.last_result
+        return r.state.time_usec * 1e-6 if r is not None and r.state is not None else None
+
+    def _tlog_time(self) -> float:
+        """The tlog's clock: Unix time at the first state plus the vehicle time since (wall time
+        before it), so a lockstep run at any speed logs in simulated time."""
+        t = self.vehicle_time()
+        if t is None:
+            return time.time()
+        if self._unix_at_zero is None or t < self._last_vehicle_time - 1.0:   # first state, new epoch
+            self._unix_at_zero = time.time() - t
+        self._last_vehicle_time = t
+        return self._unix_at_zero + t
+
     # -- telemetry ----------------------------------------------------------------------------------
     def snapshot(self) -> Snapshot:
+        """One control tick as telemetry: the state that tick answered, its reference and command,
+        stamped with the state's vehicle time."""
         sup, link = self.supervisor, self.link
         core = sup.core
-        f = link.frame
         r = core.last_result
+        f = r.state if r is not None and r.state is not None else link.frame
         mode = sup.mode
-        s = Snapshot(time_boot_ms=int((time.monotonic() - self._boot) * 1e3) & 0xFFFFFFFF,
+        boot_ms = f.time_usec // 1000 if f is not None else int((time.monotonic() - self._boot) * 1e3)
+        s = Snapshot(time_boot_ms=boot_ms & 0xFFFFFFFF,
                      custom_mode=int(mode), armed=core.armed, critical=sup.critical, flying=mode.flying,
                      auto=mode is Mode.AUTO, guided=mode is Mode.GUIDED, home_ned=sup.home_ned)
         s.mission_seq, s.mission_total, s.mission_state = sup.mission_state()
@@ -108,7 +131,7 @@ class GroundSegment:
     async def run(self, stop: asyncio.Event) -> None:
         """Heartbeat, telemetry, GCS loss and protocol timeouts: wall clock, 100 Hz polling."""
         while not stop.is_set():
-            self.service.poll(time.monotonic())
+            self.service.poll(time.monotonic(), self.vehicle_time())
             if self._tlog is not None:
                 self._tlog.flush()
             await asyncio.sleep(POLL_PERIOD)

@@ -34,12 +34,14 @@ class Failsafe(enum.Enum):
 
 @dataclass(frozen=True)
 class TickResult:
-    """One control tick: what was sent and why, for the log and telemetry."""
+    """One control tick: the state it answered, what was sent and why, for the log and
+    telemetry (one telemetry cycle reads one tick: state, reference and command agree)."""
 
     frame: ActuatorFrame
     command: ActuatorCommand          # N, N·m (applied, saturated)
     reference: ReferenceSample | None
     diag: Diagnostics | None
+    state: StateFrame | None = None   # the state frame this tick answered
 
 
 class ControlCore:
@@ -154,7 +156,7 @@ class ControlCore:
         if not self.multirate:
             if not self.active or self._held is None:
                 return self.zero(frame)
-            result = TickResult(self._frame(frame, self._held), self._held, self._ref, self._diag)
+            result = TickResult(self._frame(frame, self._held), self._held, self._ref, self._diag, frame)
             self.last_result = result
             return result
         if not self.active or self._setpoint is None:
@@ -165,7 +167,7 @@ class ControlCore:
         except FloatingPointError:
             self.failsafe = Failsafe.CONTROLLER
             return self.zero(frame)
-        result = TickResult(self._frame(frame, command), command, self._ref, self._diag)
+        result = TickResult(self._frame(frame, command), command, self._ref, self._diag, frame)
         self.last_result = result
         return result
 
@@ -181,6 +183,6 @@ class ControlCore:
     def zero(self, frame: StateFrame) -> TickResult:
         """Zero thrust and torque: the vehicle is neutrally buoyant and bottom-heavy, it rights itself."""
         command = ActuatorCommand(0.0, np.zeros(3), np.zeros(4, dtype=np.int8))
-        result = TickResult(self._frame(frame, command), command, None, None)
+        result = TickResult(self._frame(frame, command), command, None, None, frame)
         self.last_result = result
         return result

@@ -217,16 +217,21 @@ def test_heartbeat_version_handshake_and_commands(pair_factory):
     assert ftp is not None and ftp.payload[3] == M.MAV_FTP_OPCODE_NAK and ftp.payload[5] == M.MAV_FTP_OPCODE_OPENFILERO, \
         f"wanted an FTP NAK for OpenFileRO, got {ftp and list(ftp.payload[:12])}"
 
-    # SET_MESSAGE_INTERVAL: ATTITUDE from its configured 10 Hz to 2 Hz on this link.
-    ack = g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 500000)
+    # SET_MESSAGE_INTERVAL: ATTITUDE from its configured 10 Hz to one per 5 s of vehicle time on this
+    # link (streams run on the vehicle's clock: this lockstep run is much faster than the wall clock).
+    ack = g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 5_000_000)
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, f"SET_MESSAGE_INTERVAL ack {ack}"
     g.recv("ATTITUDE", 2.0)
+    stamps = []
     start = time.monotonic()
-    n = 0
     while time.monotonic() - start < 3.0:
-        if g.recv("ATTITUDE", 3.0 - (time.monotonic() - start)) is not None:
-            n += 1
-    assert 4 <= n <= 8, f"wanted about 6 ATTITUDE in 3 s at 2 Hz, got {n}"
+        msg = g.recv("ATTITUDE", 3.0 - (time.monotonic() - start))
+        if msg is not None:
+            stamps.append(msg.time_boot_ms)
+    span = (stamps[-1] - stamps[0]) * 1e-3 if len(stamps) > 1 else 0.0
+    assert span > 10.0, f"ATTITUDE stamps should run on the simulated clock (faster than 3 s of wall time): {stamps}"
+    assert abs((len(stamps) - 1) - span / 5.0) <= 1.5, \
+        f"wanted one ATTITUDE per 5 s of vehicle time, got {len(stamps)} over {span:.1f} s: {stamps}"
 
 
 def test_arm_refused_without_fresh_state(pair_factory):

@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 from autopilot.config import load_autopilot_config  # noqa: E402
 from autopilot.links.gcs.params import ParamTable  # noqa: E402
 from autopilot.links.gcs.service import GcsService  # noqa: E402
-from autopilot.links.gcs.telemetry import Snapshot  # noqa: E402
+from autopilot.links.gcs.telemetry import Snapshot, StreamSchedule  # noqa: E402
 from autopilot.mission.progress import ProgressEvent, ProgressKind  # noqa: E402
 from autopilot.requests import (Arm, ChangeSpeed, Disarm, Event, GuidedPosition, GuidedVelocity, Outcome,  # noqa: E402
                                 ReturnToLaunch, SetMode, Severity, StartMission)
@@ -31,8 +31,7 @@ def wire(msg, src=GCS):
 class Link:
     def __init__(self):
         self.sent: list = []
-        self.intervals: dict = {}
-        self.next_due: dict = {}
+        self.schedule = StreamSchedule()
         self.last_gcs_heartbeat = None
 
     def send(self, msg) -> None:
@@ -199,3 +198,68 @@ def test_gcs_heartbeat_loss_and_regain_reach_the_vehicle_once_each():
     beats = a.of("HEARTBEAT")
     assert beats and beats[0].type == M.MAV_TYPE_SUBMARINE and beats[0].custom_mode == 1
     assert beats[0].base_mode & M.MAV_MODE_FLAG_AUTO_ENABLED and beats[0].base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+class Clock:
+    """A vehicle whose clock the test moves: the snapshot is stamped with its time."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def snapshot(self) -> Snapshot:
+        return Snapshot(time_boot_ms=int(round(self.t * 1e3)), custom_mode=1, armed=True, critical=False,
+                        flying=True, auto=True, xi=np.array([self.t, 0.0, 5.0]), q=np.array([1.0, 0.0, 0.0, 0.0]),
+                        V=np.array([1.0, 0.0, 0.0]), Omega=np.zeros(3), time_usec=int(round(self.t * 1e6)),
+                        ref_xi=np.array([self.t, 0.002, 5.0]), ref_v=np.array([1.0, 0.0, 0.0]),
+                        ref_a=np.zeros(3))
+
+
+def stamped(link: Link, kind: str) -> list[int]:
+    return [m.time_boot_ms for m in link.of(kind)]
+
+
+def fly(speed_up: float, wall_s: float, poll_s: float = 0.01):
+    """Poll the service every `poll_s` of wall time while the vehicle clock runs `speed_up` times faster."""
+    clock = Clock()
+    vehicle = Vehicle()
+    (link,) = links = [Link()]
+    service = GcsService(links, CONFIG, ParamTable(CONFIG), vehicle, clock.snapshot, lambda c: None,
+                         sysid=1, compid=1, params_path=None)
+    for k in range(int(round(wall_s / poll_s)) + 1):
+        clock.t = k * poll_s * speed_up
+        service.poll(100.0 + k * poll_s, clock.t)
+    return link
+
+
+def test_streams_run_per_vehicle_second_and_one_cycle_shares_one_stamp():
+    link = fly(speed_up=1.0, wall_s=2.0)
+    position, target = stamped(link, "LOCAL_POSITION_NED"), stamped(link, "POSITION_TARGET_LOCAL_NED")
+    assert position == target, "equal-rate streams are sampled in the same cycle, with the same stamp"
+    assert len(position) == 11 and np.allclose(np.diff(position), 200), f"5 Hz of vehicle time: {position}"
+    assert len(stamped(link, "ATTITUDE")) == 21
+    assert set(position) <= set(stamped(link, "ATTITUDE")), "the 5 Hz instants are 10 Hz instants too"
+    xtrack = [m.xtrack_error for m in link.of("NAV_CONTROLLER_OUTPUT")]
+    assert len(xtrack) == 11 and np.allclose(xtrack, -0.002, atol=1e-6), "2 mm to port of the reference's course"
+
+
+def test_a_fast_vehicle_clock_is_capped_in_whole_cycles():
+    link = fly(speed_up=50.0, wall_s=2.0)
+    cycles = sorted(set(stamped(link, "ATTITUDE")))
+    assert len(cycles) <= 2 * CONFIG.gcs.max_cycle_hz + 1, f"{len(cycles)} cycles in 2 s of wall time"
+    for kind in ("ATTITUDE", "LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED"):
+        stamps = stamped(link, kind)
+        assert len(stamps) == len(set(stamps)), f"{kind}: at most one message per cycle"
+    assert stamped(link, "LOCAL_POSITION_NED") == stamped(link, "POSITION_TARGET_LOCAL_NED"), \
+        "a skipped cycle is skipped whole: position and target still pair by stamp"
+    assert stamped(link, "ATTITUDE")[-1] >= 99_000, "the stamps run on the vehicle's clock (100 s in 2 s)"
+
+
+def test_a_restarted_vehicle_clock_restarts_the_streams():
+    clock = Clock()
+    (link,) = links = [Link()]
+    service = GcsService(links, CONFIG, ParamTable(CONFIG), Vehicle(), clock.snapshot, lambda c: None,
+                         sysid=1, compid=1, params_path=None)
+    for k, t in enumerate([50.0, 50.2, 50.4, 0.0, 0.2, 0.4]):
+        clock.t = t
+        service.poll(10.0 + 0.2 * k, t)
+    assert stamped(link, "LOCAL_POSITION_NED") == [50_000, 50_200, 50_400, 0, 200, 400]

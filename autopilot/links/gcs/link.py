@@ -3,12 +3,14 @@
 The connection string is pymavlink's (udpout:HOST:PORT — where QGroundControl and MAVProxy
 listen —, udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, a serial device). pymavlink does
 all framing and CRC; the link only hands messages in and out, remembers when it last saw a
-GCS HEARTBEAT (wall clock) and keeps its own message intervals: MAV_CMD_SET_MESSAGE_INTERVAL
-applies to the link it came on (MAVLink message-rates guide).
+GCS HEARTBEAT (wall clock) and keeps its own telemetry schedule and message intervals:
+MAV_CMD_SET_MESSAGE_INTERVAL applies to the link it came on (MAVLink message-rates guide).
 
-The tlog is pymavlink's format — each frame prefixed by its wall-clock time as a big-endian
-64-bit count of microseconds since the epoch — for traffic in both directions on every
-link, so `mavlogdump.py FILE.tlog` reads it.
+The tlog is pymavlink's format — each frame prefixed by its time as a big-endian 64-bit count
+of microseconds since the Unix epoch — for traffic in both directions on every link, so
+`mavlogdump.py FILE.tlog` reads it. Its clock is the owner's: the autopilot stamps frames with
+the vehicle's time (docs/gcs.md, "Time base"), so a log of a fast lockstep run plots in
+simulated time.
 """
 
 from __future__ import annotations
@@ -17,11 +19,14 @@ import os
 import struct
 import time
 from pathlib import Path
+from typing import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from autopilot.links.gcs.telemetry import StreamSchedule  # noqa: E402
 
 _TLOG_STAMP = struct.Struct(">Q")
 DEFAULT_GCS_URL = "udpout:127.0.0.1:14550"
@@ -29,13 +34,15 @@ DEFAULT_GCS_URL = "udpout:127.0.0.1:14550"
 
 
 class Tlog:
-    """Append-only .tlog shared by all links (one writer per process)."""
+    """Append-only .tlog shared by all links (one writer per process); `clock()`: s since the
+    Unix epoch for each frame's stamp."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, clock: Callable[[], float] = time.time):
         self._f = open(path, "wb")
+        self._clock = clock
 
     def write(self, buf: bytes) -> None:
-        self._f.write(_TLOG_STAMP.pack(int(time.time() * 1e6)) + buf)
+        self._f.write(_TLOG_STAMP.pack(int(self._clock() * 1e6)) + buf)
 
     def flush(self) -> None:
         self._f.flush()
@@ -56,8 +63,7 @@ class GcsLink:
         self.conn.mav.robust_parsing = True
         self.mav = self.conn.mav
         self.tlog = tlog
-        self.intervals: dict[int, float] = {}      # message id → s; overrides the config's rate
-        self.next_due: dict[str, float] = {}       # stream name → wall time it is due
+        self.schedule = StreamSchedule()           # its telemetry streams and their intervals
         self.last_gcs_heartbeat: float | None = None   # time.monotonic()
         self.gcs_lost = False
         self.stats = {"rx": 0, "tx": 0, "bad": 0, "send_errors": 0}

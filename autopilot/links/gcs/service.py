@@ -99,6 +99,7 @@ class GcsService:
         self.params_path = params_path
         self.mission = mission
         self._mission_link: GcsLink | None = None
+        self._boot: float | None = None
         self._next_heartbeat = 0.0
         self._last_gcs_heartbeat: float | None = None
         self._gcs_lost = False
@@ -188,27 +189,35 @@ class GcsService:
             self.control.gcs_lost(f"no GCS heartbeat for {now - last:.1f} s")
 
     # -- periodic work ----------------------------------------------------------------------------
-    def poll(self, now: float) -> None:
-        """Heartbeat, due telemetry, GCS loss and the mission protocol's re-requests at `now`."""
+    def poll(self, now: float, vehicle_time: float | None = None) -> None:
+        """Heartbeat, GCS loss and the mission protocol's re-requests at wall time `now`; the
+        telemetry due at `vehicle_time` (s of the vehicle's clock, that of the latest control
+        tick; None before the first state: time since start). A stream at rate f is due on the
+        grid k/f of vehicle time, so streams of equal rate fall in the same cycle: one snapshot,
+        one stamp. A link gets at most `gcs.max_cycle_hz` cycles per wall second: a due stream
+        waits for the next cycle (faster than that, whole cycles are skipped, never split)."""
+        if self._boot is None:
+            self._boot = now
         self._check_gcs(now)
         snap: Snapshot | None = None
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + HEARTBEAT_PERIOD
             snap = self.snapshot()
             self.broadcast([telemetry.heartbeat(snap)])
+        t = vehicle_time if vehicle_time is not None else now - self._boot
+        cycle_period = 1.0 / self.config.gcs.max_cycle_hz
         for link in self.links:
-            for stream in STREAM_IDS:
-                interval = self._interval(link, stream)
-                if interval is None:
-                    continue
-                due = link.next_due.get(stream)
-                if due is None:
-                    link.next_due[stream] = now + interval
-                    continue
-                if now < due:
-                    continue
-                link.next_due[stream] = max(due + interval, now)   # no burst after a stall
-                snap = snap or self.snapshot()
+            schedule = link.schedule
+            schedule.advance(t, wall_clock=vehicle_time is None)
+            if now < schedule.next_cycle:
+                continue
+            due = [stream for stream in STREAM_IDS
+                   if (interval := self._interval(link, stream)) is not None and schedule.due(stream, interval, t)]
+            if not due:
+                continue
+            schedule.next_cycle = now + cycle_period
+            snap = snap or self.snapshot()
+            for stream in due:
                 self._send_all(link, telemetry.build(stream, snap, self.config.geodetic))
         if self.mission is not None:
             out = self.mission.poll(now)
@@ -222,8 +231,8 @@ class GcsService:
     def _interval(self, link: GcsLink, stream: str) -> float | None:
         """Seconds between messages of `stream` on `link`, None when off."""
         msg_id = STREAM_IDS[stream]
-        if msg_id in link.intervals:
-            value = link.intervals[msg_id]
+        if msg_id in link.schedule.intervals:
+            value = link.schedule.intervals[msg_id]
             return None if value <= 0 else value
         rate = self.config.gcs.rates.get(stream, 0.0)
         return 1.0 / rate if rate > 0 else None
@@ -317,12 +326,12 @@ class GcsService:
         if msg_id not in STREAM_BY_ID or not math.isfinite(interval_us) or interval_us < -1:
             return M.MAV_RESULT_DENIED      # not a stream of ours, or a nonsense interval
         if interval_us == 0:
-            link.intervals.pop(msg_id, None)
+            link.schedule.intervals.pop(msg_id, None)
         elif interval_us < 0:
-            link.intervals[msg_id] = -1.0
+            link.schedule.intervals[msg_id] = -1.0
         else:
-            link.intervals[msg_id] = max(interval_us * 1e-6, 0.02)    # at most 50 Hz toward a GCS
-        link.next_due.pop(STREAM_BY_ID[msg_id], None)
+            link.schedule.intervals[msg_id] = max(interval_us * 1e-6, 0.02)    # at most 50 Hz toward a GCS
+        link.schedule.next_due.pop(STREAM_BY_ID[msg_id], None)
         return M.MAV_RESULT_ACCEPTED
 
     # -- parameters -------------------------------------------------------------------------------

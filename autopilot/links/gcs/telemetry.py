@@ -1,8 +1,9 @@
 """Telemetry toward the ground station: a snapshot of the vehicle in, MAVLink messages out.
 
-Pure functions (no sockets, no clocks): the autopilot process fills a `Snapshot` when a
-stream is due on the wall clock, and `build(stream, snapshot, geodetic)` turns it into
-pymavlink message objects. Units and frames follow the MAVLink definitions: positions NED
+Pure functions (no sockets, no clocks): the autopilot process fills a `Snapshot` from one
+control tick when a telemetry cycle is due (docs/gcs.md, "Time base"), and
+`build(stream, snapshot, geodetic)` turns it into pymavlink message objects; every message of
+a cycle carries the tick's vehicle time (`time_boot_ms`, `time_usec`). Units and frames follow the MAVLink definitions: positions NED
 in m (LOCAL_POSITION_NED), degE7 / mm (GLOBAL_POSITION_INT, altitude = origin altitude − depth,
 relative_alt = −depth), velocities in the NED frame, angles in rad, heading in cdeg.
 """
@@ -38,6 +39,7 @@ STREAM_IDS = {
     "named_value_float": M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
     "mission_current": M.MAVLINK_MSG_ID_MISSION_CURRENT,
     "extended_sys_state": M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    "nav_controller_output": M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT,
 }
 STREAM_BY_ID = {v: k for k, v in STREAM_IDS.items()}
 
@@ -75,6 +77,38 @@ class Snapshot:
     drop_rate: float = 0.0               # fraction of vehicle frames lost
     errors_comm: int = 0
     load: float = 0.0                    # fraction of the control period used
+
+
+@dataclass
+class StreamSchedule:
+    """When each telemetry stream is next due on one link, on the link's time base (the vehicle's
+    clock; the wall clock since start before the first state), and the link's own intervals
+    (MAV_CMD_SET_MESSAGE_INTERVAL applies to the link it came on). A stream of interval T is
+    due on the grid k·T, so streams of equal rate are due together; after a stall it is sent
+    once, not in a burst."""
+
+    intervals: dict[int, float] = field(default_factory=dict)   # message id → s (−1: off)
+    next_due: dict[str, float] = field(default_factory=dict)    # stream → time it is due
+    clock: float | None = None          # the time base of the last cycle check
+    wall_clock: bool = False            # that base is the wall clock (no vehicle state yet)
+    next_cycle: float = 0.0             # wall time before which no cycle is sent (the cap)
+
+    def advance(self, t: float, wall_clock: bool) -> None:
+        """The time base reads t now; a new base (the first state, a restarted vehicle) restarts the grid."""
+        if self.clock is None or t < self.clock - 1.0 or wall_clock != self.wall_clock:
+            self.next_due.clear()
+            self.wall_clock = wall_clock
+        self.clock = t
+
+    def due(self, stream: str, interval: float, t: float) -> bool:
+        """Whether `stream` (every `interval` s) is due at t; if so, its next grid point is set."""
+        due = self.next_due.get(stream)
+        if due is None:
+            due = self.next_due[stream] = math.ceil(t / interval - 1e-9) * interval
+        if t < due - 1e-9:
+            return False
+        self.next_due[stream] = (math.floor(t / interval + 1e-9) + 1) * interval
+        return True
 
 
 def heartbeat(s: Snapshot) -> M.MAVLink_heartbeat_message:
@@ -128,6 +162,40 @@ def mission_current(s: Snapshot) -> M.MAVLink_mission_current_message:
     return M.MAVLink_mission_current_message(s.mission_seq, s.mission_total, s.mission_state, 0)
 
 
+def tracking_errors(s: Snapshot) -> tuple[float, float, float, float] | None:
+    """(cross-track m, positive to starboard of the reference's course; along-track m, positive
+    ahead of the reference point; depth error m, positive deeper; course of the reference, rad)
+    of ξ̃ = ξ − ξ_r; None without a reference."""
+    if s.ref_xi is None or s.xi is None:
+        return None
+    e = np.asarray(s.xi, dtype=float) - np.asarray(s.ref_xi, dtype=float)
+    v = np.asarray(s.ref_v, dtype=float)
+    course = math.atan2(v[1], v[0]) if math.hypot(v[0], v[1]) > 1e-9 else 0.0
+    c, sn = math.cos(course), math.sin(course)
+    return -e[0] * sn + e[1] * c, e[0] * c + e[1] * sn, float(e[2]), course
+
+
+def nav_controller_output(s: Snapshot) -> M.MAVLink_nav_controller_output_message | None:
+    """The tracking error as ArduPilot reports its navigation error: xtrack_error (m, to starboard of
+    the reference's course), wp_dist (m to the reference point, rounded), alt_error (m, the
+    reference's altitude minus the vehicle's = depth error), aspd_error (|v_r| − |v|, m/s),
+    nav_bearing (the reference's course), target_bearing (the bearing to the reference point),
+    nav_pitch (the reference's path angle); nav_roll 0 (a torpedo flies level)."""
+    errors = tracking_errors(s)
+    if errors is None:
+        return None
+    xtrack, _along, depth_error, course = errors
+    e = np.asarray(s.xi, dtype=float) - np.asarray(s.ref_xi, dtype=float)
+    v_r = np.asarray(s.ref_v, dtype=float)
+    v = quat_to_rot(np.asarray(s.q, dtype=float)) @ np.asarray(s.V, dtype=float)
+    path_angle = math.degrees(math.atan2(-v_r[2], math.hypot(v_r[0], v_r[1])))
+    bearing = math.degrees(math.atan2(-e[1], -e[0]))
+    return M.MAVLink_nav_controller_output_message(
+        0.0, path_angle, int(round(math.degrees(course))), int(round(bearing)),
+        min(65535, int(round(float(np.linalg.norm(e))))), depth_error,
+        float(np.linalg.norm(v_r) - np.linalg.norm(v)), xtrack)
+
+
 def build(stream: str, s: Snapshot, g: Geodetic) -> list:
     """The messages of one stream for this snapshot ([] when there is nothing to say yet)."""
     t = s.time_boot_ms
@@ -153,6 +221,9 @@ def build(stream: str, s: Snapshot, g: Geodetic) -> list:
     if stream == "actuator_output_status":
         out = [float(v) for v in s.actuators] + [0.0] * (32 - len(s.actuators))
         return [M.MAVLink_actuator_output_status_message(s.time_usec, (1 << len(s.actuators)) - 1, out)]
+    if stream == "nav_controller_output":
+        msg = nav_controller_output(s)
+        return [msg] if msg is not None else []
     if stream == "position_target_local_ned":
         if s.ref_xi is None:
             return []
