@@ -1,6 +1,7 @@
 """`auv monitor`: a live terminal view of the vehicle (mode, armed, position and depth, the
-tracking error |ξ̃|, thrust T and torques Γ with saturation, mission progress, link health,
-STATUSTEXT). `--once` listens for a moment and prints one snapshot (`--json` for scripts)."""
+tracking error — |ξ̃|, cross-track and depth error — thrust T and torques Γ with saturation,
+mission progress, link health, STATUSTEXT). `--once` listens for a moment and prints one
+snapshot (`--json` for scripts)."""
 
 from __future__ import annotations
 
@@ -62,6 +63,9 @@ def render(snap: dict) -> Group:
         r, p, y = snap["attitude_deg"]
         t.add_row("roll pitch yaw", f"{r:.1f}  {p:.1f}  {y:.1f} °")
     t.add_row("|ξ̃|", _fmt(tracking_error(snap), ".3f", " m"))
+    if snap["cross_track_m"] is not None:
+        t.add_row("cross-track, depth error", f"{_fmt(snap['cross_track_m'], '+.3f', ' m')}  "
+                                              f"{_fmt(snap['depth_error_m'], '+.3f', ' m')}")
     if snap["actuators"] is not None:
         cells = []
         flags = snap["saturated"]

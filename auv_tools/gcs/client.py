@@ -149,6 +149,9 @@ class Telemetry:
                                if att is not None else None)
         tgt = self.latest.get("POSITION_TARGET_LOCAL_NED")
         out["reference_ned"] = [tgt.x, tgt.y, tgt.z] if tgt is not None else None
+        nav = self.latest.get("NAV_CONTROLLER_OUTPUT")
+        out["cross_track_m"] = nav.xtrack_error if nav is not None else None
+        out["depth_error_m"] = nav.alt_error if nav is not None else None
         out["named"] = dict(self.named)
         act = self.actuators()
         out["actuators"] = act
@@ -201,15 +204,14 @@ class GcsClient:
 
     # -- receiving -----------------------------------------------------------------------
     def _heartbeat_tick(self) -> None:
+        """Our HEARTBEAT at 1 Hz from the first wait on, as QGroundControl and MAVProxy send theirs:
+        toward an autopilot that listens (udpin) it is what tells the vehicle where we are. (On a
+        udpin connection of ours, pymavlink sends nothing until the vehicle has spoken.)"""
         now = time.monotonic()
-        if now - self._last_own_heartbeat >= 1.0 and self._can_send():
+        if now - self._last_own_heartbeat >= 1.0:
             self._last_own_heartbeat = now
             self.mav.heartbeat_send(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
                                     mavlink2.MAV_STATE_ACTIVE)
-
-    def _can_send(self) -> bool:
-        """A udpin connection knows where to send only once the vehicle has sent something."""
-        return getattr(self.conn, "last_address", True) is not None
 
     def _from_vehicle(self, msg) -> bool:
         return (msg.get_srcSystem() == self.target_system and msg.get_srcComponent() == self.target_component)
