@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from autopilot.argtypes import positive_float, speed_factor
+from autopilot.links.faults import FAULTS_HELP, fault_spec
 from autopilot.config_io import ConfigError
 
 EXIT_INPUT = 1
@@ -67,11 +68,14 @@ def build_parser() -> argparse.ArgumentParser:
                      help="mavlink: pymavlink connection string (udpin:HOST:PORT, udpout:, tcp:, tcpin:, "
                           "serial device); zenoh: endpoint such as tcp/127.0.0.1:7447")
     run.add_argument("--transport", choices=("mavlink", "zenoh"), default="mavlink")
+    run.add_argument("--faults", type=fault_spec, default=None, metavar="SPEC", help=FAULTS_HELP)
     run.add_argument("--lockstep", action="store_true", help="advance only when the answer to the last state arrives")
     run.add_argument("--speed", type=speed_factor, default=None, metavar="FACTOR|max",
                      help="simulated seconds per wall second (default: max with --lockstep, 1 otherwise)")
     run.add_argument("--rate", type=positive_float, default=100.0, metavar="HZ",
                      help="state publication = control period (default 100 Hz)")
+    run.add_argument("--resend", type=positive_float, default=0.1, metavar="S",
+                     help="lockstep: re-send an unanswered state after this many wall seconds (default 0.1)")
     run.add_argument("--actuator-timeout", type=positive_float, default=0.5, metavar="S",
                      help="real time: zero the actuators after this many wall seconds without a setpoint (default 0.5)")
     run.add_argument("--duration", type=positive_float, default=None, metavar="S",
@@ -121,6 +125,7 @@ def cmd_run(args) -> int:
     try:
         config = SitlConfig(rate_hz=args.rate, lockstep=args.lockstep, speed=speed,
                             physics_hz=args.physics_hz, actuator_timeout=args.actuator_timeout,
+                            resend_interval=args.resend,
                             duration=args.duration, status_interval=args.status)
     except ValueError as exc:
         print(f"auv-sim run: {exc}", file=sys.stderr)
@@ -141,7 +146,7 @@ def cmd_run(args) -> int:
     pace = "max" if config.speed is None else f"x{config.speed:g}"
     print(f"auv-sim: vehicle {args.vehicle_id} on {args.transport} {args.link}, {mode}, speed {pace}, "
           f"{config.rate_hz:g} Hz state, physics {config.physics_hz:g} Hz, epoch {sitl.epoch}, "
-          f"scenario {scenario.name}", flush=True)
+          f"scenario {scenario.name}" + (f", faults {args.faults}" if args.faults else ""), flush=True)
     try:
         stats = sitl.run(lambda: bool(stopping))
     finally:
@@ -161,7 +166,7 @@ def _open(args):
     from autopilot.links.factory import open_transport
 
     try:
-        return open_transport(args.transport, args.link, "vehicle", vehicle_id=args.vehicle_id)
+        return open_transport(args.transport, args.link, "vehicle", vehicle_id=args.vehicle_id, faults=args.faults)
     except ImportError as exc:
         print(f"auv-sim run: the {args.transport} transport is not available ({exc})", file=sys.stderr)
     except OSError as exc:

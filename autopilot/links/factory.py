@@ -4,24 +4,27 @@ from __future__ import annotations
 
 from typing import Literal
 
+from autopilot.links.faults import FaultSpec
 from autopilot.links.vehicle_bus import Transport
 
 Role = Literal["vehicle", "autopilot"]
 KINDS = ("mavlink", "zenoh")
 
 
-def open_transport(kind: str, url: str, role: Role, *, vehicle_id: int = 1) -> Transport:
+def open_transport(kind: str, url: str, role: Role, *, vehicle_id: int = 1,
+                   faults: FaultSpec | None = None) -> Transport:
     """`role="vehicle"` publishes StateFrame and receives ActuatorFrame (the simulator or a
     real vehicle's bus adapter); `role="autopilot"` the reverse.
 
     kind "mavlink": `url` is a pymavlink connection string (udpin:, udpout:, tcp:, tcpin:, serial).
     kind "zenoh": `url` is a Zenoh endpoint such as tcp/127.0.0.1:7447; the vehicle listens
     on it and the autopilot connects to it (peer mode, multicast scouting off).
+    `faults`: what this end sends goes through a seeded fault injector (autopilot.links.faults).
     """
     if kind == "mavlink":
         from autopilot.links.mavlink import MavlinkTransport
-        return MavlinkTransport(url, role, vehicle_id=vehicle_id)
+        return MavlinkTransport(url, role, vehicle_id=vehicle_id, faults=faults)
     if kind == "zenoh":
         from autopilot.links.zenoh_link import ZenohTransport
-        return ZenohTransport(url, role, vehicle_id=vehicle_id)
+        return ZenohTransport(url, role, vehicle_id=vehicle_id, faults=faults)
     raise ValueError(f"unknown transport {kind!r}: choose one of {', '.join(KINDS)}")

@@ -36,7 +36,8 @@ import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from autopilot.frames import ActuatorFrame, StateFrame
+from autopilot.frames import ActuatorFrame, StateFrame  # noqa: E402
+from autopilot.links.faults import FaultSpec, FaultyWire  # noqa: E402
 from autopilot.links.vehicle_bus import Transport  # noqa: E402
 
 ESTIMATOR_TYPE_SIM_LOCKSTEP = 0xF0
@@ -81,7 +82,7 @@ class MavlinkTransport(Transport):
     tcpin:, or a serial device). With udpin the other side must speak first; the autopilot
     role therefore sends one HEARTBEAT on opening so a udpin vehicle learns its address."""
 
-    def __init__(self, url: str, role: str, vehicle_id: int = 1):
+    def __init__(self, url: str, role: str, vehicle_id: int = 1, faults: FaultSpec | None = None):
         if role not in ("vehicle", "autopilot"):
             raise ValueError(f"role must be 'vehicle' or 'autopilot', got {role!r}")
         if not 1 <= vehicle_id <= 255:
@@ -109,6 +110,7 @@ class MavlinkTransport(Transport):
         self._want = mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS if role == "vehicle" \
             else mavlink2.MAVLINK_MSG_ID_ODOMETRY
         self._heartbeat_due = time.monotonic() if role == "autopilot" else math.inf
+        self._faults = FaultyWire(faults, self._write, self.stats) if faults is not None and faults.active else None
         self._heartbeat()
 
     # -- sending -----------------------------------------------------------------------
@@ -133,13 +135,17 @@ class MavlinkTransport(Transport):
         if isinstance(frame, StateFrame):
             if self.role != "vehicle":
                 raise TypeError("the autopilot end sends ActuatorFrame, not StateFrame")
-            self._write(self.encode_state(frame))
+            buf = self.encode_state(frame)
         elif isinstance(frame, ActuatorFrame):
             if self.role != "autopilot":
                 raise TypeError("the vehicle end sends StateFrame, not ActuatorFrame")
-            self._write(self.encode_actuators(frame))
+            buf = self.encode_actuators(frame)
         else:
             raise TypeError(f"cannot send {type(frame).__name__} on the vehicle bus")
+        if self._faults is not None:
+            self._faults.send(frame.time_usec, buf)
+        else:
+            self._write(buf)
 
     def encode_state(self, f: StateFrame) -> bytes:
         """StateFrame → ODOMETRY bytes (pymavlink packs; floats narrow to float32 on the wire)."""
@@ -265,6 +271,8 @@ class MavlinkTransport(Transport):
                              armed=bool(m.mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED))
 
     def close(self) -> None:
+        if self._faults is not None:
+            self._faults.close()
         if not self._closed:
             self._closed = True
             self._conn.close()

@@ -8,11 +8,11 @@ Key expressions, per vehicle id N:
     auv/N/state      StateFrame, published by the vehicle
     auv/N/actuators  ActuatorFrame, published by the autopilot
 
-Payloads are packed little-endian structs (no Zenoh encoding metadata is relied on);
-offsets in bytes, all floats IEEE-754 float64:
+Payloads are packed little-endian structs (no Zenoh encoding metadata is relied on), sealed
+by a CRC-32 (zlib's) of the bytes before it; offsets in bytes, all floats IEEE-754 float64:
 
-StateFrame, 120 bytes, struct "<BBB5xq13d":
-     0  u8      version = 1
+StateFrame, 124 bytes, struct "<BBB5xq13d" + u32 CRC:
+     0  u8      version = 2
      1  u8      epoch (0-255)
      2  u8      flags: bit 0 = lockstep; other bits must be 0
      3  5 B     padding, zero
@@ -21,16 +21,18 @@ StateFrame, 120 bytes, struct "<BBB5xq13d":
     40  4 f64   q (w, x, y, z), body->NED
     72  3 f64   V, m/s, body FRD
     96  3 f64   Omega, rad/s, body FRD
+   120  u32     CRC-32 of bytes 0–119
 
-ActuatorFrame, 48 bytes, struct "<BB6xq4d":
-     0  u8      version = 1
+ActuatorFrame, 52 bytes, struct "<BB6xq4d" + u32 CRC:
+     0  u8      version = 2
      1  u8      flags: bit 0 = armed; other bits must be 0
      2  6 B     padding, zero
      8  i64     time_usec, µs (the StateFrame.time_usec this answers)
     16  f64     thrust, T / T_max
     24  3 f64   torque, Γ_i / Γ_max,i, body FRD
+    48  u32     CRC-32 of bytes 0–47
 
-A payload of the wrong size, an unknown version or flag bit, or a non-finite float is
+A payload of the wrong size or CRC, an unknown version or flag bit, or a non-finite float is
 dropped and counted in `stats` (see docs/zenoh-link.md). Received frames go into a
 bounded queue; one byte per queued frame is written to a socket pair so that
 `fileno()` is readable exactly while `recv` has data (asyncio's add_reader).
@@ -48,16 +50,19 @@ import socket
 import struct
 import threading
 import time
+import zlib
 
 import numpy as np
 import zenoh
 
 from autopilot.frames import ActuatorFrame, StateFrame
+from autopilot.links.faults import FaultSpec, FaultyWire
 from autopilot.links.vehicle_bus import Transport
 
-VERSION = 1
+VERSION = 2
 STATE_STRUCT = struct.Struct("<BBB5xq13d")
 ACTUATOR_STRUCT = struct.Struct("<BB6xq4d")
+CRC_STRUCT = struct.Struct("<I")
 STATE_FLAG_LOCKSTEP = 0x01
 ACTUATOR_FLAG_ARMED = 0x01
 QUEUE_LENGTH = 256          # frames; the oldest is dropped (and counted) when full
@@ -68,19 +73,24 @@ SEND_BLOCK_MAX_US = 1_000_000  # a send blocked this long by a peer that stopped
 _ENDPOINT = re.compile(r"^[a-z][a-z0-9-]*/\S+$")
 
 
+def seal(body: bytes) -> bytes:
+    """`body` with its CRC-32 appended: a flipped bit anywhere makes the payload malformed."""
+    return body + CRC_STRUCT.pack(zlib.crc32(body))
+
+
 def encode_state(frame: StateFrame) -> bytes:
-    """StateFrame -> 120-byte payload (layout in the module docstring)."""
-    return STATE_STRUCT.pack(
+    """StateFrame -> 124-byte payload (layout in the module docstring)."""
+    return seal(STATE_STRUCT.pack(
         VERSION, frame.epoch, STATE_FLAG_LOCKSTEP if frame.lockstep else 0, frame.time_usec,
         *np.asarray(frame.xi, dtype=np.float64), *np.asarray(frame.q, dtype=np.float64),
-        *np.asarray(frame.V, dtype=np.float64), *np.asarray(frame.Omega, dtype=np.float64))
+        *np.asarray(frame.V, dtype=np.float64), *np.asarray(frame.Omega, dtype=np.float64)))
 
 
 def encode_actuators(frame: ActuatorFrame) -> bytes:
-    """ActuatorFrame -> 48-byte payload (layout in the module docstring)."""
-    return ACTUATOR_STRUCT.pack(
+    """ActuatorFrame -> 52-byte payload (layout in the module docstring)."""
+    return seal(ACTUATOR_STRUCT.pack(
         VERSION, ACTUATOR_FLAG_ARMED if frame.armed else 0, frame.time_usec,
-        float(frame.thrust), *np.asarray(frame.torque, dtype=np.float64))
+        float(frame.thrust), *np.asarray(frame.torque, dtype=np.float64)))
 
 
 class MalformedPayload(ValueError):
@@ -92,9 +102,13 @@ class MalformedPayload(ValueError):
 
 
 def _check_header(data: bytes, layout: struct.Struct, what: str, allowed_flags: int) -> tuple:
-    if len(data) != layout.size:
-        raise MalformedPayload("malformed_size", f"{what} payload is {len(data)} bytes, expected {layout.size}")
-    fields = layout.unpack(data)
+    size = layout.size + CRC_STRUCT.size
+    if len(data) != size:
+        raise MalformedPayload("malformed_size", f"{what} payload is {len(data)} bytes, expected {size}")
+    body = data[:layout.size]
+    if CRC_STRUCT.unpack_from(data, layout.size)[0] != zlib.crc32(body):
+        raise MalformedPayload("malformed_crc", f"{what} payload fails its CRC-32")
+    fields = layout.unpack(body)
     if fields[0] != VERSION:
         raise MalformedPayload("malformed_version", f"{what} payload version {fields[0]}, expected {VERSION}")
     flags = fields[2] if what == "state" else fields[1]
@@ -104,7 +118,7 @@ def _check_header(data: bytes, layout: struct.Struct, what: str, allowed_flags: 
 
 
 def decode_state(data: bytes) -> StateFrame:
-    """120-byte payload -> StateFrame; raises MalformedPayload."""
+    """124-byte payload -> StateFrame; raises MalformedPayload."""
     _, epoch, flags, time_usec, *f = _check_header(data, STATE_STRUCT, "state", STATE_FLAG_LOCKSTEP)
     if not all(math.isfinite(x) for x in f):
         raise MalformedPayload("malformed_nonfinite", "state payload has a non-finite value")
@@ -114,7 +128,7 @@ def decode_state(data: bytes) -> StateFrame:
 
 
 def decode_actuators(data: bytes) -> ActuatorFrame:
-    """48-byte payload -> ActuatorFrame; raises MalformedPayload."""
+    """52-byte payload -> ActuatorFrame; raises MalformedPayload."""
     _, flags, time_usec, *f = _check_header(data, ACTUATOR_STRUCT, "actuators", ACTUATOR_FLAG_ARMED)
     if not all(math.isfinite(x) for x in f):
         raise MalformedPayload("malformed_nonfinite", "actuators payload has a non-finite value")
@@ -155,7 +169,7 @@ def session_config(url: str, role: str) -> zenoh.Config:
 class ZenohTransport(Transport):
     """One end of the vehicle bus over Zenoh; `role` is "vehicle" or "autopilot"."""
 
-    def __init__(self, url: str, role: str, vehicle_id: int = 1):
+    def __init__(self, url: str, role: str, vehicle_id: int = 1, faults: FaultSpec | None = None):
         if role not in ("vehicle", "autopilot"):
             raise ValueError(f"Zenoh link role must be 'vehicle' or 'autopilot', not {role!r}")
         if not isinstance(vehicle_id, int) or vehicle_id < 0:
@@ -164,8 +178,8 @@ class ZenohTransport(Transport):
             raise ValueError(f"Zenoh endpoint {url!r} is not of the form <proto>/<address>, "
                              "e.g. tcp/127.0.0.1:7447")
         self.url, self.role, self.vehicle_id = url, role, vehicle_id
-        self.stats = {"tx": 0, "rx": 0, "malformed": 0, "malformed_size": 0, "malformed_version": 0,
-                      "malformed_flags": 0, "malformed_nonfinite": 0, "queue_overflow": 0}
+        self.stats = {"tx": 0, "rx": 0, "malformed": 0, "malformed_size": 0, "malformed_crc": 0,
+                      "malformed_version": 0, "malformed_flags": 0, "malformed_nonfinite": 0, "queue_overflow": 0}
         state_key, actuators_key = key_expressions(vehicle_id)
         if role == "vehicle":
             pub_key, sub_key, self._decode = state_key, actuators_key, decode_actuators
@@ -189,6 +203,7 @@ class ZenohTransport(Transport):
         self._publisher = self._session.declare_publisher(
             pub_key, express=True, congestion_control=zenoh.CongestionControl.BLOCK)
         self._subscriber = self._session.declare_subscriber(sub_key, self._on_sample)
+        self._faults = FaultyWire(faults, self._put, self.stats) if faults is not None and faults.active else None
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         """Zenoh thread: decode, queue, and wake the reader with one byte per queued frame."""
@@ -222,6 +237,14 @@ class ZenohTransport(Transport):
             payload = encode_actuators(frame)
         if self._closed:
             raise OSError(f"Zenoh {self.role} link on {self.url} is closed")
+        if self._faults is not None:
+            self._faults.send(frame.time_usec, payload)
+        else:
+            self._put(payload)
+
+    def _put(self, payload: bytes) -> None:
+        if self._closed:
+            return
         self._publisher.put(payload)
         self.stats["tx"] += 1
 
@@ -253,6 +276,8 @@ class ZenohTransport(Transport):
         return not self._closed and self._publisher.matching_status.matching
 
     def close(self) -> None:
+        if self._faults is not None:
+            self._faults.close()
         with self._lock:
             if self._closed:
                 return

@@ -30,6 +30,7 @@ from autopilot.control.controller import TrackingController
 from autopilot.control.reference import CircleReference
 from autopilot.frames import StateFrame
 from autopilot.links.factory import open_transport
+from autopilot.links.faults import FaultSpec
 from autopilot.links.gcs.link import DEFAULT_GCS_URL
 from autopilot.links.gcs.params import ParamTable
 from autopilot.mission.items import GeodeticOrigin
@@ -59,6 +60,7 @@ ZERO_PERIOD = 0.1             # s wall between zero frames while the link is los
 class AppOptions:
     vehicle_link: str
     transport: str = "mavlink"
+    faults: FaultSpec | None = None    # injected into what we send on the vehicle bus (tests, RELIABILITY.md)
     lockstep: bool = False
     vehicle_id: int = 1
     arm: bool = False
@@ -163,7 +165,7 @@ class AutopilotApp:
             loop.add_signal_handler(sig, self._stop.set)
         self._warm_up()
         self.link.attach(open_transport(self.opt.transport, self.opt.vehicle_link, "autopilot",
-                                        vehicle_id=self.opt.vehicle_id))
+                                        vehicle_id=self.opt.vehicle_id, faults=self.opt.faults))
         if self.opt.log_path is not None:
             self.loops.log = TickLogWriter(self.opt.log_path, self._log_meta())
         self.ground = GroundSegment(self.opt.gcs_urls, self.config, self.params, self.supervisor, self.link,
@@ -174,7 +176,8 @@ class AutopilotApp:
         self.emit(Event(f"autopilot up: {self.opt.transport} {self.opt.vehicle_link}, "
                         f"{'lockstep' if self.opt.lockstep else 'real time'}, "
                         f"{self.config.rates.control_hz:g}/{self.config.rates.inner_hz:g} Hz outer/inner, "
-                        f"profile {self.config.profile}, mission {self.mission.name if self.mission else 'none'}"))
+                        f"profile {self.config.profile}, mission {self.mission.name if self.mission else 'none'}"
+                        + (f", faults {self.opt.faults}" if self.opt.faults else "")))
         tasks = [asyncio.create_task(self._housekeeping()), asyncio.create_task(self.ground.run(self._stop))]
         if not self.opt.lockstep:
             tasks.append(asyncio.create_task(self.scheduler.run()))

@@ -78,6 +78,6 @@ class ControlLoops:
         row[_R.overruns] = stats.overruns
         row[_R.missed] = stats.missed
         c = self.link.state_input.counters
-        row[_R.frames] = (c.lost, c.duplicate, c.out_of_order, c.invalid)
+        row[_R.frames] = (c.lost, c.duplicate, c.out_of_order, c.invalid, c.future, self.link.stats.get("malformed", 0))
         row[_R.diag] = r.diag.values if r.diag is not None else np.nan
         self.log.commit()

@@ -12,6 +12,7 @@ from autopilot.config import DEFAULT_AUTOPILOT, PROFILES, ConfigError, load_auto
 from autopilot.config.profiles import PROFILE_PARAM, profiles_for
 from autopilot.config.state_dir import legacy_files, start_report, state_files
 from autopilot.links.factory import KINDS
+from autopilot.links.faults import FAULTS_HELP, fault_spec
 from autopilot.links.gcs.link import DEFAULT_GCS_URL
 from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_overrides
 from autopilot.mission.trajectory_file import load_trajectory_mission
@@ -31,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "tcp:HOST:PORT, tcpin:HOST:PORT, /dev/ttyUSB0,115200) or, with --transport zenoh, "
                          "a Zenoh endpoint such as tcp/127.0.0.1:7447 (the vehicle listens, we connect)")
     ap.add_argument("--transport", choices=KINDS, default="mavlink", help="vehicle bus transport (default mavlink)")
+    ap.add_argument("--faults", type=fault_spec, default=None, metavar="SPEC", help=FAULTS_HELP)
     ap.add_argument("--lockstep", action="store_true",
                     help="tick once per state frame on the vehicle's clock (with auv-sim run --lockstep)")
     ap.add_argument("--config", type=Path, default=DEFAULT_AUTOPILOT, help="autopilot TOML (default config/autopilot.toml)")
@@ -100,7 +102,8 @@ def main(argv=None) -> int:
             return 2
     for line in start_report(files, applied, legacy_files(args.config)):
         log.warning(line) if line.startswith("WARNING") else log.info(line)
-    options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, lockstep=args.lockstep,
+    options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, faults=args.faults,
+                         lockstep=args.lockstep,
                          vehicle_id=args.vehicle_id, arm=args.arm, log_path=args.log,
                          status_interval=args.status_interval, duration=args.duration,
                          gcs_urls=args.gcs or [DEFAULT_GCS_URL], sysid=args.sysid, compid=args.compid,

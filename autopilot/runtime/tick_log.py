@@ -30,7 +30,7 @@ ROW = Layout([
     Field("active", 1), Field("failsafe", 1),                    # FAILSAFE_CODES
     Field("work_us", 1, "µs"), Field("late_us", 1, "µs"),
     Field("overruns", 1), Field("missed", 1),
-    Field("frames", 4, "", columns=("lost", "duplicate", "out_of_order", "invalid")),
+    Field("frames", 6, "", columns=("lost", "duplicate", "out_of_order", "invalid", "future", "malformed")),
     Field("diag", DIAG.size, DIAG.units, columns=DIAG.columns),  # Diagnostics.values
 ])
 """One row of the log: writers fill `row[ROW.slice("xi")] = ...`; docs/logs.md lists the columns."""

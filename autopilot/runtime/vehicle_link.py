@@ -36,6 +36,7 @@ class VehicleLink:
     def __init__(self, state_input: StateInput, wall: Clock, clock: Clock, *,
                  lockstep: bool, link_timeout: float, stale_timeout: float):
         self.transport: Transport | None = None    # set by `attach` once the link is opened
+        self._wall = wall
         self.state_input = state_input
         self.lockstep = lockstep
         self.link_watchdog = Watchdog(wall, link_timeout)
@@ -107,7 +108,7 @@ class VehicleLink:
             self._watch(fd)
 
     def _on_frame(self, frame: StateFrame) -> None:
-        verdict, frame = self.state_input.classify(frame)
+        verdict, frame = self.state_input.classify(frame, self._wall.now())
         if frame is None:
             return
         self.link_watchdog.feed()

@@ -10,6 +10,9 @@ Each frame is classified before the controller sees it:
 - **duplicate**: same time stamp as the last accepted frame → counted; in lockstep it is
   the vehicle re-sending because our answer was lost, so the caller re-sends that answer;
 - **out of order**: older than the last accepted frame (same epoch) → dropped and counted;
+- **future**: further ahead of the last accepted frame (same epoch) than the vehicle can have
+  run — more than `restart_jump` in lockstep (the vehicle steps one period per answer), more
+  than the wall time since that frame plus `restart_jump` otherwise → dropped and counted;
 - **accepted**, with `lost` frames counted from the gap to the previous one in periods.
 """
 
@@ -31,6 +34,7 @@ class Verdict(enum.Enum):
     NEW_EPOCH = "new_epoch"       # accepted, and the first of a new vehicle epoch
     DUPLICATE = "duplicate"
     OUT_OF_ORDER = "out_of_order"
+    FUTURE = "future"             # stamped later than the vehicle can have run
     INVALID = "invalid"
 
 
@@ -40,6 +44,7 @@ class StateCounters:
     lost: int = 0
     duplicate: int = 0
     out_of_order: int = 0
+    future: int = 0
     invalid: int = 0
     epochs: int = 0
 
@@ -55,9 +60,11 @@ class StateInput:
     restart_jump: float = 1.0           # s, a clock going back this much is a restart
     counters: StateCounters = field(default_factory=StateCounters)
     last: StateFrame | None = None
+    last_wall: float | None = None      # wall time the last frame was accepted (when given)
 
-    def classify(self, frame: StateFrame) -> tuple[Verdict, StateFrame | None]:
-        """(verdict, the frame to use: renormalised quaternion) — None when dropped."""
+    def classify(self, frame: StateFrame, now: float | None = None) -> tuple[Verdict, StateFrame | None]:
+        """(verdict, the frame to use: renormalised quaternion) — None when dropped. `now`: wall
+        time (s) of arrival, for the real-time future check."""
         q = np.asarray(frame.q, dtype=float)
         values = np.concatenate([frame.xi, q, frame.V, frame.Omega])
         if not np.all(np.isfinite(values)):
@@ -76,6 +83,7 @@ class StateInput:
             if last is not None:
                 self.counters.epochs += 1
             self.last = frame
+            self.last_wall = now
             self.counters.accepted += 1
             return (Verdict.NEW_EPOCH if last is not None else Verdict.ACCEPTED), frame
         if frame.time_usec == last.time_usec:
@@ -84,9 +92,19 @@ class StateInput:
         if frame.time_usec < last.time_usec:
             self.counters.out_of_order += 1
             return Verdict.OUT_OF_ORDER, None
+        ahead = (frame.time_usec - last.time_usec) * 1e-6
+        if frame.lockstep:
+            future = ahead > self.restart_jump
+        else:
+            future = now is not None and self.last_wall is not None and \
+                ahead > (now - self.last_wall) + self.restart_jump
+        if future:
+            self.counters.future += 1
+            return Verdict.FUTURE, None
         gap = (frame.time_usec - last.time_usec) * 1e-6 / self.period
         if gap > 1.5:
             self.counters.lost += int(round(gap)) - 1
         self.counters.accepted += 1
         self.last = frame
+        self.last_wall = now
         return Verdict.ACCEPTED, frame

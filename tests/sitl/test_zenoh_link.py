@@ -19,7 +19,7 @@ import zenoh
 
 from autopilot.frames import ActuatorFrame, StateFrame
 from autopilot.links.zenoh_link import (ACTUATOR_STRUCT, STATE_STRUCT, ZenohTransport, encode_actuators,
-                                        encode_state, session_config)
+                                        encode_state, seal, session_config)
 
 sys.path.insert(0, str(Path(__file__).parent))
 from zenoh_vehicle_peer import EDGE_VALUES, hex_fields, state_frames  # noqa: E402
@@ -111,14 +111,18 @@ def test_malformed_payloads_are_dropped_and_counted(receiver_role):
     pub = raw.declare_publisher(key)
     try:
         wait_for(lambda: pub.matching_status.matching, 5.0, "the link did not subscribe")
-        fields = list(layout.unpack(good))
+        fields = list(layout.unpack(good[:layout.size]))
         flag_index = 2 if receiver_role == "autopilot" else 1
+        flipped = bytearray(good)
+        flipped[20] ^= 0x04                        # one bit of a float: a valid-looking value, a wrong CRC
         bad = {
-            "malformed_size": [good[:-1], good + b"\0", b""],
-            "malformed_version": [layout.pack(2, *fields[1:])],
-            "malformed_flags": [layout.pack(*fields[:flag_index], 0x80, *fields[flag_index + 1:])],
-            "malformed_nonfinite": [layout.pack(*fields[:-1], math.nan), layout.pack(*fields[:-2], math.inf, 0.0),
-                                    layout.pack(*fields[:-1], -math.inf)],
+            "malformed_size": [good[:-1], good + b"\0", b"", good[:layout.size]],
+            "malformed_crc": [bytes(flipped), good[:-1] + bytes([good[-1] ^ 1])],
+            "malformed_version": [seal(layout.pack(1, *fields[1:]))],
+            "malformed_flags": [seal(layout.pack(*fields[:flag_index], 0x80, *fields[flag_index + 1:]))],
+            "malformed_nonfinite": [seal(layout.pack(*fields[:-1], math.nan)),
+                                    seal(layout.pack(*fields[:-2], math.inf, 0.0)),
+                                    seal(layout.pack(*fields[:-1], -math.inf))],
         }
         for payloads in bad.values():
             for p in payloads:

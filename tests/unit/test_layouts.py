@@ -290,7 +290,7 @@ def test_tick_log_rows_written_by_named_slices_read_back_by_name(tmp_path):
         row[ROW.slice("xi")] = (1.0 + k, 2.0, 3.0)
         row[ROW.slice("q")] = (1.0, 0.0, 0.0, 0.0)
         row[ROW.slice("flags")] = (1, -1, 0, 0)
-        row[ROW.slice("frames")] = (k, 0, 0, 7)
+        row[ROW.slice("frames")] = (k, 0, 0, 7, 0, 3)
         row[ROW.slice("diag")] = np.arange(DIAG.size)
         log.commit()
     log.close()
@@ -299,5 +299,5 @@ def test_tick_log_rows_written_by_named_slices_read_back_by_name(tmp_path):
     np.testing.assert_array_equal(cols["t"], [0.0, 0.01, 0.02])
     np.testing.assert_array_equal(cols["x"], [1.0, 2.0, 3.0])
     assert cols["qw"][0] == 1.0 and cols["sat_x"][1] == -1.0 and cols["invalid"][2] == 7.0
-    assert cols["lost"][2] == 2.0 and cols["alpha_r"][0] == DIAG.column("alpha_r")
+    assert cols["lost"][2] == 2.0 and cols["malformed"][1] == 3.0 and cols["alpha_r"][0] == DIAG.column("alpha_r")
     assert np.isnan(cols["x_r"]).all()
