@@ -102,7 +102,9 @@ class Table:
         self._used.add(key)
         if key not in self._data:
             if default is _REQUIRED:
-                where = self._source
+                # the line of the table that should hold it ([table] header), when there is one
+                line = _key_line(self._text, self._path, "") if self._text and self._path else None
+                where = f"{self._source}:{line}" if line else self._source
                 raise ConfigError(f"{where}: missing key {self._name(key)}")
             return default
         return self._data[key]

@@ -250,6 +250,8 @@ def autopilot_argv(spec: FlightSpec, url: str, state_dir: Path | None = None) ->
         argv.append("--arm")
     if spec.mission is not None:
         argv += ["--mission", str(spec.mission)]
+    if spec.vehicle is not None:
+        argv += ["--vehicle", str(spec.vehicle)]
     if spec.config is not None:
         argv += ["--config", str(spec.config)]
     if spec.log is not None:

@@ -50,7 +50,7 @@ def bench_replay(duration: float, repeats: int) -> tuple[list[float], list[float
             table = replay(model, scenario, t, inputs)
             core.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
-            tt, uu = read_inputs(src)
+            tt, uu, _ = read_inputs(src)
             write_states(replay(model, scenario, tt, uu), Path(tmp) / "out.csv")
             full.append(time.perf_counter() - t0)
     sim_time = table[-1, 0] - table[0, 0]

@@ -19,12 +19,16 @@ EXIT_INPUT = 1
 EXIT_USAGE = 2
 
 REPLAY_HELP = """\
-Integrate eq. (3) from the scenario's initial state under the inputs of INPUTS.csv,
-zero-order hold: row i is applied on [t_i, t_i+1). The last row is held for one more interval
-of the same length as the one before it (or until --until), and that end time is the extra
-final output row, so N input rows give N + 1 output rows. The actuators' physical limit
-applies.
-input columns : t,thrust,tau_x,tau_y,tau_z         (s, N, N·m body FRD; t strictly increasing)
+Integrate the vehicle's dynamics from the scenario's initial state under the inputs of
+INPUTS.csv, zero-order hold: row i is applied on [t_i, t_i+1). The last row is held for one more
+interval of the same length as the one before it (or until --until), and that end time is the
+extra final output row, so N input rows give N + 1 output rows. The actuators' physical limits
+(and REMUS's actuator lags) apply.
+input columns, --vehicle paper   : t,thrust,tau_x,tau_y,tau_z   (s, N, N·m body FRD)
+               --vehicle remus100: t,n_rpm,rudder,elevator,aileron   (s, rpm, rad: the four-fin
+                 mixer's virtual surfaces, docs/sim-link.md), or
+                 t,n_rpm,delta_top,delta_bottom,delta_port,delta_starboard   (rad, per fin)
+               t strictly increasing
 output columns: t,x,y,z,qw,qx,qy,qz,u,v,w,p,q,r   (NED m, body→NED quaternion scalar first,
                                                    body velocity over ground m/s, body rates rad/s)
 Bad input exits with status 1 and a message naming the line and column; no output file is
@@ -39,18 +43,19 @@ last setpoint, zero the actuators after --actuator-timeout without one."""
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from autopilot.vehicle_file import DEFAULT_VEHICLE_NAME
     from simulator.model import DEFAULT_PHYSICS_HZ
-    from simulator.scenario import DEFAULT_SCENARIO
-    from simulator.vehicle import DEFAULT_VEHICLE
 
-    parser = argparse.ArgumentParser(prog="auv-sim", description="Simulator of the paper's AUV (eq. 3, Table I).")
+    parser = argparse.ArgumentParser(prog="auv-sim", description="Simulator of the paper's AUV (eq. 3, Table I) "
+                                     "and of finned vehicles (REMUS 100): --vehicle NAME|FILE.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p):
-        p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO,
-                       help=f"scenario TOML (default {DEFAULT_SCENARIO.name})")
-        p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE,
-                       help=f"vehicle TOML, Table I (default {DEFAULT_VEHICLE.name})")
+        p.add_argument("--vehicle", default=DEFAULT_VEHICLE_NAME, metavar="NAME|FILE",
+                       help=f"vehicle: a name of config/vehicles/ (paper, remus100) or a vehicle file "
+                            f"(default {DEFAULT_VEHICLE_NAME})")
+        p.add_argument("--scenario", type=Path, default=None,
+                       help="scenario TOML (default: the vehicle's, config/scenarios/paper.toml for paper)")
         p.add_argument("--physics-hz", type=positive_float, default=DEFAULT_PHYSICS_HZ,
                        help=f"RK4 steps per simulated second (default {DEFAULT_PHYSICS_HZ:g})")
 
@@ -88,11 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _load(args):
-    from simulator.model import VehicleModel
+    from autopilot.vehicle_file import read_vehicle_file
+    from simulator.dynamics import load_model
     from simulator.scenario import load_scenario
-    from simulator.vehicle import load_vehicle
 
-    return VehicleModel(load_vehicle(args.vehicle)), load_scenario(args.scenario)
+    spec = read_vehicle_file(args.vehicle)
+    return load_model(spec.file), load_scenario(args.scenario or spec.scenario)
 
 
 def cmd_replay(args) -> int:
@@ -100,8 +106,9 @@ def cmd_replay(args) -> int:
 
     model, scenario = _load(args)
     try:
-        t, inputs = read_inputs(args.inputs)
-        table = replay(model, scenario, t, inputs, physics_hz=args.physics_hz, until=args.until)
+        t, rows, layout = read_inputs(args.inputs, model.input_layouts)
+        table = replay(model, scenario, t, model.canonical_inputs(layout, rows), physics_hz=args.physics_hz,
+                       until=args.until)
     except ReplayInputError as exc:
         print(f"auv-sim replay: {exc}", file=sys.stderr)
         return EXIT_INPUT
@@ -144,7 +151,7 @@ def cmd_run(args) -> int:
     sitl = Sitl(model, scenario, transport, config)
     mode = "lockstep" if config.lockstep else "real time"
     pace = "max" if config.speed is None else f"x{config.speed:g}"
-    print(f"auv-sim: vehicle {args.vehicle_id} on {args.transport} {args.link}, {mode}, speed {pace}, "
+    print(f"auv-sim: vehicle {args.vehicle_id} ({model.name}) on {args.transport} {args.link}, {mode}, speed {pace}, "
           f"{config.rate_hz:g} Hz state, physics {config.physics_hz:g} Hz, epoch {sitl.epoch}, "
           f"scenario {scenario.name}" + (f", faults {args.faults}" if args.faults else ""), flush=True)
     try:

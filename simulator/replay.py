@@ -1,7 +1,10 @@
-"""Open-loop replay: integrate eq. (3) under a CSV of zero-order-held actuator inputs.
+"""Open-loop replay: integrate a vehicle's dynamics under a CSV of zero-order-held actuator inputs.
 
-Input  (header required, columns in any order, extra columns ignored):
-    t,thrust,tau_x,tau_y,tau_z        s, N, N·m (body FRD); t strictly increasing.
+Input  (header required, columns in any order, extra columns ignored), by vehicle:
+    paper     t,thrust,tau_x,tau_y,tau_z        s, N, N·m (body FRD)
+    remus100  t,n_rpm,rudder,elevator,aileron   s, rpm, rad (the four-fin mixer's virtual surfaces)
+              t,n_rpm,delta_top,delta_bottom,delta_port,delta_starboard   (rad, one column per fin)
+    t strictly increasing; the vehicle's input layouts are `Dynamics.input_layouts`.
 Output:
     t,x,y,z,qw,qx,qy,qz,u,v,w,p,q,r   NED position of B (m), quaternion body→NED scalar
                                       first, body velocity over ground V (m/s), body rates Ω (rad/s).
@@ -10,7 +13,7 @@ Timing: the state at the first input time is the scenario's initial state. Row i
 [t_i, t_{i+1}); the last row is held for one more interval of the same length as the one
 before it (or up to `until` when given), and that end time is the output's extra final row.
 So N input rows give N + 1 output rows: one per input time plus the final time.
-The actuators' physical limit (VehicleModel.limit) applies, as it would on the vehicle.
+The actuators' physical limits (and, for REMUS, their lags) apply, as they would on the vehicle.
 """
 
 from __future__ import annotations
@@ -23,10 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
+from simulator.dynamics import Dynamics
+from simulator.model import DEFAULT_PHYSICS_HZ, INPUT_LAYOUTS
 from simulator.scenario import Scenario
 
-INPUT_COLUMNS = ("t", "thrust", "tau_x", "tau_y", "tau_z")
+INPUT_COLUMNS = ("t", *INPUT_LAYOUTS[0])
+"""The paper vehicle's input columns."""
 OUTPUT_COLUMNS = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "u", "v", "w", "p", "q", "r")
 
 
@@ -34,8 +39,14 @@ class ReplayInputError(ValueError):
     """The input CSV is malformed; the message names the file, line and column."""
 
 
-def read_inputs(file: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """(t (N,), inputs (N, 4) = thrust, tau_x, tau_y, tau_z) from the CSV, validated."""
+def _layout_text(layouts) -> str:
+    return " or ".join(",".join(("t", *layout)) for layout in layouts)
+
+
+def read_inputs(file: str | Path, layouts: tuple[tuple[str, ...], ...] = INPUT_LAYOUTS,
+                ) -> tuple[np.ndarray, np.ndarray, int]:
+    """(t (N,), inputs (N, k), layout) from the CSV, validated: the columns of the first of
+    `layouts` (a vehicle's `input_layouts`) whose names the header all holds."""
     file = Path(file)
     try:
         handle = file.open(newline="", encoding="utf-8")
@@ -50,15 +61,19 @@ def read_inputs(file: str | Path) -> tuple[np.ndarray, np.ndarray]:
         else:
             header = None
         if header is None:
-            raise ReplayInputError(f"{file}: empty file, expected the header {','.join(INPUT_COLUMNS)}")
+            raise ReplayInputError(f"{file}: empty file, expected the header {_layout_text(layouts)}")
         names = [cell.strip() for cell in header]
         header_line = reader.line_num
-        missing = [c for c in INPUT_COLUMNS if c not in names]
-        if missing:
+        candidates = [("t", *layout) for layout in layouts]
+        missing_of = [[c for c in cols if c not in names] for cols in candidates]
+        layout = next((k for k, missing in enumerate(missing_of) if not missing), None)
+        if layout is None:
+            closest = min(range(len(candidates)), key=lambda k: len(missing_of[k]))
             raise ReplayInputError(
-                f"{file}:{header_line}: missing column {', '.join(missing)} "
-                f"(the header must name {','.join(INPUT_COLUMNS)})")
-        index = [names.index(c) for c in INPUT_COLUMNS]
+                f"{file}:{header_line}: missing column {', '.join(missing_of[closest])} "
+                f"(the header must name {_layout_text(layouts)})")
+        columns = candidates[layout]
+        index = [names.index(c) for c in columns]
         times: list[float] = []
         rows: list[tuple[float, ...]] = []
         for cells in reader:
@@ -69,7 +84,7 @@ def read_inputs(file: str | Path) -> tuple[np.ndarray, np.ndarray]:
                 raise ReplayInputError(
                     f"{file}:{line}: expected {len(names)} fields as in the header, got {len(cells)}")
             values = []
-            for column, i in zip(INPUT_COLUMNS, index):
+            for column, i in zip(columns, index):
                 text = cells[i].strip()
                 try:
                     value = float(text)
@@ -87,7 +102,7 @@ def read_inputs(file: str | Path) -> tuple[np.ndarray, np.ndarray]:
             rows.append(tuple(values[1:]))
     if not times:
         raise ReplayInputError(f"{file}: no data rows after the header")
-    return np.array(times), np.array(rows, dtype=float).reshape(-1, 4)
+    return np.array(times), np.array(rows, dtype=float).reshape(-1, len(columns) - 1), layout
 
 
 def end_time(t: np.ndarray, until: float | None) -> float:
@@ -101,9 +116,10 @@ def end_time(t: np.ndarray, until: float | None) -> float:
     return float(t[-1] + (t[-1] - t[-2]))
 
 
-def replay(model: VehicleModel, scenario: Scenario, t: np.ndarray, inputs: np.ndarray,
+def replay(model: Dynamics, scenario: Scenario, t: np.ndarray, inputs: np.ndarray,
            physics_hz: float = DEFAULT_PHYSICS_HZ, until: float | None = None) -> np.ndarray:
-    """(N + 1, 14) output table (OUTPUT_COLUMNS) of the open-loop run."""
+    """(N + 1, 14) output table (OUTPUT_COLUMNS) of the open-loop run; `inputs` in the model's
+    canonical input layout (`model.canonical_inputs` converts the others)."""
     times = np.append(t, end_time(t, until))
     held = np.vstack([inputs, inputs[-1:]])
     currents = np.array([scenario.current.velocity_at(float(ti)) for ti in times], dtype=float)

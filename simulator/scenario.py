@@ -31,6 +31,7 @@ class ReferenceSpec:
     kind: str = "circle"
     radius: float = 20.0
     speed: float = 1.0
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)   # m, NED point of the circle at t = 0
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,7 @@ def load_scenario(file: str | Path = DEFAULT_SCENARIO) -> Scenario:
             kind=ref.string("kind", "circle", choices=("circle",)),
             radius=ref.number("radius", 20.0, positive=True),
             speed=ref.number("speed", 1.0, positive=True),
+            start=tuple(ref.vector("start", default=[0.0, 0.0, 0.0])),
         ),
         source=str(file),
     )

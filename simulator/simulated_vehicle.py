@@ -1,4 +1,4 @@
-"""The simulated vehicle without a transport: eq. (3) stepped one state period at a time.
+"""The simulated vehicle without a transport: a vehicle's dynamics stepped one state period at a time.
 
 This is the vehicle side of the bus contract (docs/sim-link.md) as plain calls. `auv-sim`
 (simulator.sitl) puts a transport around it; the in-process closed loop
@@ -6,7 +6,7 @@ This is the vehicle side of the bus contract (docs/sim-link.md) as plain calls. 
 the same time stamps, the same velocity over ground, the same actuator limits, the same RK4.
 
     frame = vehicle.state_frame()      state k, time k · period (integer µs)
-    u = vehicle.command(answer)        ActuatorFrame (normalised) → [T, Γ] (N, N·m), limited
+    u = vehicle.command(answer)        ActuatorFrame (normalised) → the dynamics' physical input, limited
     vehicle.step(u)                    one period with u held (zero-order hold) → state k + 1
 """
 
@@ -17,7 +17,8 @@ import math
 import numpy as np
 
 from autopilot.frames import ActuatorFrame, StateFrame
-from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
+from simulator.dynamics import Dynamics
+from simulator.model import DEFAULT_PHYSICS_HZ
 from simulator.scenario import Scenario
 
 
@@ -32,11 +33,11 @@ def check_rates(rate_hz: float, physics_hz: float) -> None:
 
 
 class SimulatedVehicle:
-    """One vehicle of `model` on `scenario`, publishing state at `rate_hz` and integrating at
+    """One vehicle of `model` (any dynamics plug-in, simulator.dynamics) on `scenario`, publishing state at `rate_hz` and integrating at
     `physics_hz` (at least one RK4 step per period). Simulation time is k · period_us exactly,
     so time stamps never drift; the current is sampled at the start of each period and held."""
 
-    def __init__(self, model: VehicleModel, scenario: Scenario, rate_hz: float,
+    def __init__(self, model: Dynamics, scenario: Scenario, rate_hz: float,
                  physics_hz: float = DEFAULT_PHYSICS_HZ, epoch: int = 0, lockstep: bool = False):
         check_rates(rate_hz, physics_hz)
         self.model = model
@@ -48,9 +49,6 @@ class SimulatedVehicle:
         self.n_sub = max(1, int(math.ceil(self.dt * physics_hz - 1e-9)))
         self.x = scenario.initial_state(model)
         self.k = 0
-        p = model.params
-        self._scale = (float(p.thrust_max), *(float(v) for v in p.torque_max))
-        self._zero = np.zeros(4)
 
     @property
     def time_usec(self) -> int:
@@ -74,11 +72,11 @@ class SimulatedVehicle:
 
     def command(self, frame: ActuatorFrame) -> np.ndarray:
         """Normalised setpoint → physical input, through the actuators' limit; disarmed = 0."""
-        if not frame.armed:
-            return self._zero
-        tq = frame.torque
-        s = self._scale
-        return self.model.limit(frame.thrust * s[0], (tq[0] * s[1], tq[1] * s[2], tq[2] * s[3]))
+        return self.model.command(frame)
+
+    def zero_input(self) -> np.ndarray:
+        """The input of actuators without a setpoint (signal loss, not yet commanded)."""
+        return self.model.zero_input()
 
     def step(self, u: np.ndarray) -> None:
         """Advance one period with u held; the state array is replaced, never written in place,

@@ -1,4 +1,4 @@
-"""The SITL vehicle: eq. (3) behind a vehicle-bus transport, in lockstep or on the wall clock.
+"""The SITL vehicle: a vehicle's dynamics behind a vehicle-bus transport, in lockstep or on the wall clock.
 
 The contract it implements is docs/sim-link.md. The vehicle itself (state frames, actuator
 limits, RK4 over one period) is simulator.simulated_vehicle.SimulatedVehicle, the same object
@@ -23,11 +23,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable, TextIO
 
-import numpy as np
-
 from autopilot.frames import ActuatorFrame
 from autopilot.links.vehicle_bus import Transport
-from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
+from simulator.dynamics import Dynamics
+from simulator.model import DEFAULT_PHYSICS_HZ
 from simulator.scenario import Scenario
 from simulator.simulated_vehicle import SimulatedVehicle, check_rates
 
@@ -78,7 +77,7 @@ class Sitl:
     """One simulated vehicle on one transport. `run(stop)` returns when `stop()` is true,
     the duration is reached, or the transport fails."""
 
-    def __init__(self, model: VehicleModel, scenario: Scenario, transport: Transport,
+    def __init__(self, model: Dynamics, scenario: Scenario, transport: Transport,
                  config: SitlConfig, epoch: int | None = None,
                  status_out: TextIO | None = None):
         self.transport = transport
@@ -168,7 +167,7 @@ class Sitl:
         wall_period = vehicle.dt / cfg.speed
         status_next = wall0 + cfg.status_interval if cfg.status_interval else math.inf
         last_setpoint = -math.inf
-        zero = np.zeros(4)
+        zero = vehicle.zero_input()
         u = zero
         timed_out = True
         transport.send(vehicle.state_frame())

@@ -1,4 +1,9 @@
-"""The true vehicle's parameters (Table I), loaded from config/vehicle.toml."""
+"""The true vehicle's parameters, loaded from a vehicle file (config/vehicles/NAME.toml).
+
+`load_vehicle(NAME|FILE)` reads the truth of whichever dynamics plug-in the file's
+`[vehicle] dynamics` names: VehicleParams (Table I, the paper's vehicle, below) or
+simulator.remus100.Remus100Params. A file without `[vehicle]` is a Table I file.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +14,10 @@ import numpy as np
 
 from autopilot.config_io import Table
 from autopilot.geometry import skew
+from autopilot.vehicle_file import DEFAULT_VEHICLE_FILE, dynamics_of, vehicle_path
 
-DEFAULT_VEHICLE = Path(__file__).resolve().parent.parent / "config" / "vehicle.toml"
+DEFAULT_VEHICLE = DEFAULT_VEHICLE_FILE
+"""config/vehicles/paper.toml: Table I."""
 
 
 @dataclass(frozen=True)
@@ -61,8 +68,21 @@ class VehicleParams:
         return replace(self, **changes)
 
 
-def load_vehicle(file: str | Path = DEFAULT_VEHICLE) -> VehicleParams:
-    root = Table.load(file)
+def load_vehicle(file: str | Path = DEFAULT_VEHICLE):
+    """The truth of vehicle `file` (a name of config/vehicles/ or a path), for its dynamics
+    plug-in: VehicleParams for "paper", Remus100Params for "remus100". Errors name the file,
+    line and key."""
+    root = Table.load(vehicle_path(file))
+    kind = dynamics_of(root)
+    if kind == "remus100":
+        from simulator.remus100 import read_remus100
+
+        return read_remus100(root)
+    return read_table_i(root)
+
+
+def read_table_i(root: Table) -> VehicleParams:
+    """VehicleParams from the tables of a Table I vehicle file."""
     env = root.table("environment")
     body = root.table("body")
     added = root.table("added_mass")

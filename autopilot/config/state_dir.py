@@ -6,6 +6,8 @@ directory specification, one directory per vehicle so two autopilots on one comp
 share a file:
 
     $XDG_STATE_HOME/auv-autopilot/vehicle-<sysid>/    (~/.local/state/... when unset)
+    $XDG_STATE_HOME/auv-autopilot/<name>-<sysid>/     for a vehicle other than paper (--vehicle NAME):
+                                                      one vehicle's saved gains never reach another
         params.json     PARAM_SET values that differ from the configuration
         mission.json    the mission accepted over MAVLink
 
@@ -35,9 +37,10 @@ def xdg_state_home(environ: Mapping[str, str] = os.environ) -> Path:
     return Path(home) / ".local" / "state"
 
 
-def default_state_dir(sysid: int, environ: Mapping[str, str] = os.environ) -> Path:
-    """The state directory of vehicle `sysid` (its MAVLink system id toward the GCS)."""
-    return xdg_state_home(environ) / APP_NAME / f"vehicle-{sysid}"
+def default_state_dir(sysid: int, environ: Mapping[str, str] = os.environ, vehicle: str = "paper") -> Path:
+    """The state directory of vehicle `sysid` (its MAVLink system id toward the GCS) of kind
+    `vehicle` (autopilot.vehicle_file: vehicle-<sysid> for the paper's, <name>-<sysid> else)."""
+    return xdg_state_home(environ) / APP_NAME / (f"vehicle-{sysid}" if vehicle == "paper" else f"{vehicle}-{sysid}")
 
 
 @dataclass(frozen=True)
@@ -63,9 +66,10 @@ class StateFiles:
 
 
 def state_files(sysid: int, state_dir: Path | None = None, params: Path | None = None,
-                mission: Path | None = None, environ: Mapping[str, str] = os.environ) -> StateFiles:
+                mission: Path | None = None, environ: Mapping[str, str] = os.environ,
+                vehicle: str = "paper") -> StateFiles:
     """The state files: explicit files win, then `state_dir`, then the XDG default."""
-    directory = Path(state_dir) if state_dir is not None else default_state_dir(sysid, environ)
+    directory = Path(state_dir) if state_dir is not None else default_state_dir(sysid, environ, vehicle)
     return StateFiles(directory=directory, params=Path(params) if params else directory / PARAMS_FILE,
                       mission=Path(mission) if mission else directory / MISSION_FILE)
 

@@ -161,9 +161,13 @@ class MavlinkTransport(Transport):
     def encode_actuators(self, f: ActuatorFrame) -> bytes:
         """ActuatorFrame → HIL_ACTUATOR_CONTROLS bytes. The lockstep flag echoes the state
         frame being answered; the autopilot end remembers it from the last ODOMETRY."""
-        tq = f.torque
+        if f.outputs is None:       # a torque vehicle: (T, Γ) on channels 0–3
+            tq = f.torque
+            controls = [float(f.thrust), float(tq[0]), float(tq[1]), float(tq[2])] + _ZERO12
+        else:                       # a finned vehicle: its output channels (docs/sim-link.md)
+            controls = [float(c) for c in f.channels]
         msg = self._mav.hil_actuator_controls_encode(
-            int(f.time_usec), [float(f.thrust), float(tq[0]), float(tq[1]), float(tq[2])] + _ZERO12,
+            int(f.time_usec), controls,
             mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if f.armed else 0,
             HIL_FLAG_LOCKSTEP if self._peer_lockstep else 0)
         return msg.pack(self._mav)
@@ -263,12 +267,15 @@ class MavlinkTransport(Transport):
                           Omega=a[10:13], lockstep=lockstep)
 
     def _to_actuators(self, m) -> ActuatorFrame | None:
-        """HIL_ACTUATOR_CONTROLS → ActuatorFrame; None if non-finite."""
-        c0, c1, c2, c3 = m.controls[0:4]
-        if not (math.isfinite(c0) and math.isfinite(c1) and math.isfinite(c2) and math.isfinite(c3)):
+        """HIL_ACTUATOR_CONTROLS → ActuatorFrame (thrust and torque from channels 0–3, every
+        channel in `outputs`: the vehicle reads what its actuators take); None if non-finite."""
+        controls = m.controls
+        if not all(math.isfinite(c) for c in controls):
             return None
+        c0, c1, c2, c3 = controls[0:4]
         return ActuatorFrame(time_usec=m.time_usec, thrust=c0, torque=np.array((c1, c2, c3)),
-                             armed=bool(m.mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED))
+                             armed=bool(m.mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED),
+                             outputs=np.array(controls, dtype=float))
 
     def close(self) -> None:
         if self._faults is not None:

@@ -32,6 +32,14 @@ ActuatorFrame, 52 bytes, struct "<BB6xq4d" + u32 CRC:
     24  3 f64   torque, Γ_i / Γ_max,i, body FRD
     48  u32     CRC-32 of bytes 0–47
 
+ActuatorFrame of a finned vehicle (with outputs), 148 bytes, struct "<BB6xq16d" + u32 CRC:
+     0  u8      version = 2
+     1  u8      flags: bit 0 = armed, bit 1 = channels (set); other bits must be 0
+     2  6 B     padding, zero
+     8  i64     time_usec, µs
+    16  16 f64  the output channels, normalised (docs/sim-link.md, "Actuator channels")
+   144  u32     CRC-32 of bytes 0–143
+
 A payload of the wrong size or CRC, an unknown version or flag bit, or a non-finite float is
 dropped and counted in `stats` (see docs/zenoh-link.md). Received frames go into a
 bounded queue; one byte per queued frame is written to a socket pair so that
@@ -62,9 +70,11 @@ from autopilot.links.vehicle_bus import Transport
 VERSION = 2
 STATE_STRUCT = struct.Struct("<BBB5xq13d")
 ACTUATOR_STRUCT = struct.Struct("<BB6xq4d")
+CHANNELS_STRUCT = struct.Struct("<BB6xq16d")
 CRC_STRUCT = struct.Struct("<I")
 STATE_FLAG_LOCKSTEP = 0x01
 ACTUATOR_FLAG_ARMED = 0x01
+ACTUATOR_FLAG_CHANNELS = 0x02
 QUEUE_LENGTH = 256          # frames; the oldest is dropped (and counted) when full
 CONNECT_RETRY_INIT_MS = 50  # first reconnect attempt after a failed connect
 CONNECT_RETRY_MAX_MS = 500  # so a late or restarted vehicle is found within about 0.5 s
@@ -87,9 +97,13 @@ def encode_state(frame: StateFrame) -> bytes:
 
 
 def encode_actuators(frame: ActuatorFrame) -> bytes:
-    """ActuatorFrame -> 52-byte payload (layout in the module docstring)."""
+    """ActuatorFrame -> 52-byte payload, or 148 bytes with output channels (module docstring)."""
+    armed = ACTUATOR_FLAG_ARMED if frame.armed else 0
+    if frame.outputs is not None:
+        return seal(CHANNELS_STRUCT.pack(VERSION, armed | ACTUATOR_FLAG_CHANNELS, frame.time_usec,
+                                         *frame.channels))
     return seal(ACTUATOR_STRUCT.pack(
-        VERSION, ACTUATOR_FLAG_ARMED if frame.armed else 0, frame.time_usec,
+        VERSION, armed, frame.time_usec,
         float(frame.thrust), *np.asarray(frame.torque, dtype=np.float64)))
 
 
@@ -128,12 +142,18 @@ def decode_state(data: bytes) -> StateFrame:
 
 
 def decode_actuators(data: bytes) -> ActuatorFrame:
-    """52-byte payload -> ActuatorFrame; raises MalformedPayload."""
-    _, flags, time_usec, *f = _check_header(data, ACTUATOR_STRUCT, "actuators", ACTUATOR_FLAG_ARMED)
+    """52- or 148-byte payload -> ActuatorFrame; raises MalformedPayload."""
+    channels = len(data) == CHANNELS_STRUCT.size + CRC_STRUCT.size
+    layout = CHANNELS_STRUCT if channels else ACTUATOR_STRUCT
+    allowed = ACTUATOR_FLAG_ARMED | (ACTUATOR_FLAG_CHANNELS if channels else 0)
+    _, flags, time_usec, *f = _check_header(data, layout, "actuators", allowed)
+    if channels and not flags & ACTUATOR_FLAG_CHANNELS:
+        raise MalformedPayload("malformed_flags", "a 148-byte actuators payload must set the channels flag")
     if not all(math.isfinite(x) for x in f):
         raise MalformedPayload("malformed_nonfinite", "actuators payload has a non-finite value")
     return ActuatorFrame(time_usec=time_usec, thrust=f[0], torque=np.array(f[1:4], dtype=np.float64),
-                         armed=bool(flags & ACTUATOR_FLAG_ARMED))
+                         armed=bool(flags & ACTUATOR_FLAG_ARMED),
+                         outputs=np.array(f, dtype=np.float64) if channels else None)
 
 
 def key_expressions(vehicle_id: int) -> tuple[str, str]:

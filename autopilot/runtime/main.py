@@ -8,7 +8,7 @@ import logging
 import sys
 from pathlib import Path
 
-from autopilot.config import DEFAULT_AUTOPILOT, PROFILES, ConfigError, load_autopilot_config
+from autopilot.config import PROFILES, ConfigError, load_autopilot_config
 from autopilot.config.profiles import PROFILE_PARAM, profiles_for
 from autopilot.config.state_dir import legacy_files, start_report, state_files
 from autopilot.links.factory import KINDS
@@ -17,6 +17,7 @@ from autopilot.links.gcs.link import DEFAULT_GCS_URL
 from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_overrides
 from autopilot.mission.trajectory_file import load_trajectory_mission
 from autopilot.runtime.app import AppOptions, AutopilotApp
+from autopilot.vehicle_file import DEFAULT_VEHICLE_NAME, read_vehicle_file
 
 
 log = logging.getLogger("auv.autopilot")
@@ -35,7 +36,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--faults", type=fault_spec, default=None, metavar="SPEC", help=FAULTS_HELP)
     ap.add_argument("--lockstep", action="store_true",
                     help="tick once per state frame on the vehicle's clock (with auv-sim run --lockstep)")
-    ap.add_argument("--config", type=Path, default=DEFAULT_AUTOPILOT, help="autopilot TOML (default config/autopilot.toml)")
+    ap.add_argument("--vehicle", default=DEFAULT_VEHICLE_NAME, metavar="NAME|FILE",
+                    help="the vehicle flown: a name of config/vehicles/ (paper, remus100) or a vehicle file; "
+                         "its [vehicle] table names the autopilot configuration and the profiles "
+                         f"(default {DEFAULT_VEHICLE_NAME})")
+    ap.add_argument("--config", type=Path, default=None,
+                    help="autopilot TOML (default: the vehicle's; config/autopilot.toml for paper)")
     ap.add_argument("--profile", choices=PROFILES, metavar="NAME",
                     help=f"controller profile to fly ({', '.join(PROFILES)}; default: a CTL_PROFILE saved in "
                          "the state directory, else [controller] profile of --config)")
@@ -78,10 +84,17 @@ def main(argv=None) -> int:
         print("auv-autopilot: --duration must be positive", file=sys.stderr)
         return 2
     sysid = args.sysid if args.sysid is not None else args.vehicle_id
-    files = state_files(sysid, args.state_dir, args.params, args.mission_store)
     try:
-        base = load_autopilot_config(args.config)
-        profiles = profiles_for(args.config)   # every profile read and checked now, never on the event loop
+        vehicle = read_vehicle_file(args.vehicle)
+    except ConfigError as exc:
+        print(f"auv-autopilot: configuration error: {exc}", file=sys.stderr)
+        return 2
+    files = state_files(sysid, args.state_dir, args.params, args.mission_store, vehicle=vehicle.name)
+    try:
+        config_file = args.config or vehicle.autopilot
+        base = load_autopilot_config(config_file)
+        # every profile read and checked now, never on the event loop
+        profiles = profiles_for(config_file, vehicle.profiles)
         overrides = load_overrides(files.params)
         if args.profile is not None:     # the command line wins over a saved CTL_PROFILE
             base = base.with_values({PROFILE_PARAM: args.profile})
@@ -100,7 +113,7 @@ def main(argv=None) -> int:
             print(f"auv-autopilot: cannot create the state directory {files.directory}: "
                   f"{exc.strerror or exc} (choose another with --state-dir)", file=sys.stderr)
             return 2
-    for line in start_report(files, applied, legacy_files(args.config)):
+    for line in start_report(files, applied, legacy_files(config_file)):
         log.warning(line) if line.startswith("WARNING") else log.info(line)
     options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, faults=args.faults,
                          lockstep=args.lockstep,

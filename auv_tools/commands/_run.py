@@ -1,27 +1,46 @@
 """Options shared by the in-process commands (`auv paper`, `auv compare`, `auv campaign`):
-which scenario, vehicle, autopilot configuration and profile files a run uses."""
+which vehicle, scenario, autopilot configuration and profile files a run uses."""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
-from autopilot.config import DEFAULT_AUTOPILOT, Rates
-from autopilot.config.profiles import PROFILE_DIR
-from simulator.scenario import DEFAULT_SCENARIO
-from simulator.vehicle import DEFAULT_VEHICLE
+from autopilot.config import Rates
+from autopilot.vehicle_file import DEFAULT_VEHICLE_NAME, VehicleFile, read_vehicle_file
+
+VEHICLE_HELP = ("vehicle: a name of config/vehicles/ (paper, remus100) or a vehicle file; it names the "
+                "simulator's truth, the autopilot configuration, the profiles and the default scenario "
+                f"(default {DEFAULT_VEHICLE_NAME})")
+
+
+def add_vehicle_option(p) -> None:
+    """--vehicle NAME|FILE."""
+    p.add_argument("--vehicle", default=DEFAULT_VEHICLE_NAME, metavar="NAME|FILE", help=VEHICLE_HELP)
 
 
 def add_run_files(p) -> None:
-    """--scenario, --vehicle, --config, --profile-dir."""
-    p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, metavar="FILE",
-                   help="scenario TOML (default: config/scenarios/paper.toml)")
-    p.add_argument("--vehicle", type=Path, default=DEFAULT_VEHICLE, metavar="FILE",
-                   help="simulated vehicle TOML, the truth (default: config/vehicle.toml)")
-    p.add_argument("--config", type=Path, default=DEFAULT_AUTOPILOT, metavar="FILE",
+    """--vehicle, --scenario, --config, --profile-dir: the last three default to the vehicle's."""
+    add_vehicle_option(p)
+    p.add_argument("--scenario", type=Path, default=None, metavar="FILE",
+                   help="scenario TOML (default: the vehicle's; config/scenarios/paper.toml for paper)")
+    p.add_argument("--config", type=Path, default=None, metavar="FILE",
                    help="autopilot TOML the profiles are laid over: estimates, gains, limits, rates "
-                        "(default: config/autopilot.toml)")
-    p.add_argument("--profile-dir", type=Path, default=PROFILE_DIR, metavar="DIR",
-                   help="directory of the profile files (default: config/profiles)")
+                        "(default: the vehicle's; config/autopilot.toml for paper)")
+    p.add_argument("--profile-dir", type=Path, default=None, metavar="DIR",
+                   help="directory of the profile files (default: the vehicle's; config/profiles for paper)")
+
+
+def resolve_run_files(args: argparse.Namespace) -> VehicleFile:
+    """Read the vehicle file of --vehicle and fill --scenario, --config and --profile-dir
+    (those not given) from it; args.vehicle becomes the vehicle file's path. ConfigError
+    (naming file, line and key) for a bad vehicle file."""
+    spec = read_vehicle_file(args.vehicle)
+    args.vehicle = spec.file
+    for attr, value in (("scenario", spec.scenario), ("config", spec.autopilot), ("profile_dir", spec.profiles)):
+        if hasattr(args, attr) and getattr(args, attr) is None:
+            setattr(args, attr, value)
+    return spec
 
 
 def add_output_options(p, out_default: Path, figures: str) -> None:

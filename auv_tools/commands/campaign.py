@@ -22,7 +22,7 @@ from rich.table import Table as RichTable
 from autopilot.argtypes import fraction, nonneg_float, positive_float, positive_int
 from autopilot.config.profiles import PROFILE_NAMES
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
-from auv_tools.commands._run import add_run_files
+from auv_tools.commands._run import add_run_files, resolve_run_files
 
 DEFAULT_OUT = Path("out") / "campaign"
 
@@ -94,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     from auv_tools.offline.campaign import CampaignOptions, run_campaign, summarize, tasks, write_csv, write_figures
 
     err = Console(stderr=True)
+    resolve_run_files(args)
     profiles = list(dict.fromkeys(args.profile or ["tuned"]))
     for name in profiles:
         load_profile(name, args.config, args.profile_dir)       # bad files fail here, with file and key

@@ -18,7 +18,7 @@ from rich.console import Console
 from autopilot.config.profiles import PROFILE_NAMES
 from autopilot.argtypes import positive_float
 from auv_tools.cli import EXIT_FAILED, EXIT_OK
-from auv_tools.commands._run import add_output_options, add_run_files, run_profiles
+from auv_tools.commands._run import add_output_options, add_run_files, resolve_run_files, run_profiles
 
 DEFAULT_PROFILES = ("paper", "tuned", "baseline")
 DEFAULT_OUT = Path("out") / "compare"
@@ -85,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         err.print(f"auv compare: --duration must be a positive number of seconds, got {args.duration}")
         return 2
+    resolve_run_files(args)
     config = load_autopilot_config(args.config)
     vehicle, scenario = load_vehicle(args.vehicle), load_scenario(args.scenario)
     profiles = {name: load_profile(name, args.config, args.profile_dir) for name in selected_profiles(args.profile)}

@@ -39,7 +39,7 @@ Exit status 0 success, 1 a process failed or the flight was interrupted, 2 bad a
 
 
 def add_parser(subparsers) -> None:
-    from auv_tools.sitl_pair import DEFAULT_MISSION
+    from auv_tools.commands._run import add_vehicle_option
 
     p = subparsers.add_parser("demo", help="fly the paper scenario with auv-sim and auv-autopilot as two processes",
                               description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -53,12 +53,14 @@ def add_parser(subparsers) -> None:
                    help="simulated seconds to fly (default 200, the paper's)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                    help=f"directory for the log, figures and metrics (default {DEFAULT_OUT})")
+    add_vehicle_option(p)
     p.add_argument("--scenario", type=Path, metavar="FILE",
-                   help="simulator scenario TOML (default config/scenarios/paper.toml)")
-    p.add_argument("--vehicle", type=Path, metavar="FILE", help="simulated vehicle TOML (default config/vehicle.toml)")
-    p.add_argument("--config", type=Path, metavar="FILE", help="autopilot TOML (default config/autopilot.toml)")
-    p.add_argument("--mission", type=Path, default=DEFAULT_MISSION, metavar="FILE",
-                   help="trajectory mission TOML (default config/missions/paper_circle.toml)")
+                   help="simulator scenario TOML (default: the vehicle's, config/scenarios/paper.toml for paper)")
+    p.add_argument("--config", type=Path, metavar="FILE",
+                   help="autopilot TOML (default: the vehicle's, config/autopilot.toml for paper)")
+    p.add_argument("--mission", type=Path, default=None, metavar="FILE",
+                   help="trajectory mission TOML (default: the vehicle's, config/missions/paper_circle.toml "
+                        "for paper)")
     p.add_argument("--plan", type=Path, metavar="FILE",
                    help="instead of --mission: a mission file (.plan, .waypoints or .toml, docs/missions-cli.md) "
                         "that the demo uploads, arms, sets AUTO and starts over the autopilot's GCS link, "
@@ -176,9 +178,17 @@ def run(args: argparse.Namespace) -> int:
 
     from auv_tools.commands.paper import metrics_table
     from auv_tools.commands.plot import plot_log
-    from auv_tools.sitl_pair import ChildFailed, Flight, FlightSpec
+    from autopilot.config_io import ConfigError
+    from autopilot.vehicle_file import read_vehicle_file
+    from auv_tools.sitl_pair import DEFAULT_MISSION, ChildFailed, Flight, FlightSpec
 
     err = Console(stderr=True)
+    try:
+        vehicle = read_vehicle_file(args.vehicle)
+    except ConfigError as exc:
+        err.print(f"auv demo: {exc}", highlight=False, markup=False)
+        return EXIT_USAGE
+    mission = args.mission or vehicle.mission or DEFAULT_MISSION
     out: Path = args.out
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -202,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
         gcs_port = free_port("mavlink")
     spec = FlightSpec(transport=args.transport, lockstep=not args.realtime,
                       speed=None if args.realtime else args.speed, duration=args.duration,
-                      log=log_path, mission=args.mission, scenario=args.scenario, vehicle=args.vehicle,
+                      log=log_path, mission=mission, scenario=args.scenario, vehicle=vehicle.file,
                       config=args.config, status_interval=0.5, state_dir=state_dir)
     if args.realtime:
         spec.speed = 1.0
@@ -211,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
         spec.autopilot_args += ["--gcs", f"udpout:127.0.0.1:{gcs_port}"]
     pace = "real time" if args.realtime else ("lockstep, speed max" if args.speed is None
                                                else f"lockstep, speed x{args.speed:g}")
-    title = f"auv demo: {args.transport}, {pace}, {args.duration:g} s"
+    title = f"auv demo: {vehicle.name}, {args.transport}, {pace}, {args.duration:g} s"
 
     # SIGTERM stops the demo like Ctrl-C does: children are stopped and what was flown is written.
     previous_term = signal.signal(signal.SIGTERM, _interrupt)

@@ -21,7 +21,7 @@ from autopilot.argtypes import positive_float
 from autopilot.config import load_autopilot_config
 from autopilot.config.profiles import PROFILE_NAMES
 from auv_tools.cli import EXIT_FAILED, EXIT_OK
-from auv_tools.commands._run import add_output_options, add_run_files, run_profiles
+from auv_tools.commands._run import add_output_options, add_run_files, resolve_run_files, run_profiles
 from simulator.scenario import load_scenario
 from simulator.vehicle import load_vehicle
 
@@ -126,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
     from auv_tools.offline.metrics import compute_metrics, json_safe
 
     err = Console(stderr=True)
+    resolve_run_files(args)
     config = load_autopilot_config(args.config)
     vehicle = load_vehicle(args.vehicle)
     scenario = load_scenario(args.scenario)

@@ -30,7 +30,8 @@ from autopilot.runtime.clock import LockstepClock
 from autopilot.runtime.scheduler import LockstepScheduler, Tick
 from autopilot.vehicle.core import ControlCore, Failsafe, TickResult
 from autopilot.vehicle.state_input import StateInput
-from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
+from simulator.dynamics import model_for
+from simulator.model import DEFAULT_PHYSICS_HZ
 from simulator.scenario import Scenario
 from simulator.simulated_vehicle import SimulatedVehicle
 from simulator.vehicle import VehicleParams
@@ -71,7 +72,7 @@ class RunRecord:
 
 def reference_for(scenario: Scenario) -> Reference:
     spec = scenario.reference
-    return CircleReference(radius=spec.radius, speed=spec.speed)
+    return CircleReference(radius=spec.radius, speed=spec.speed, origin=spec.start)
 
 
 class Controller(Protocol):
@@ -153,7 +154,7 @@ def run_closed_loop(params: ControllerParams | Controller, vehicle: VehicleParam
     limits = getattr(getattr(controller, "params", None), "limits", None) or \
         Limits(vehicle.thrust_max, np.asarray(vehicle.torque_max, dtype=float))
     label = name or getattr(controller, "law", None) or getattr(params, "law", type(controller).__name__)
-    sim = SimulatedVehicle(VehicleModel(vehicle), scenario, rates.inner_hz, physics_hz, lockstep=True)
+    sim = SimulatedVehicle(model_for(vehicle), scenario, rates.inner_hz, physics_hz, lockstep=True)
     autopilot = LockstepAutopilot(controller, reference, limits, rates)
     core = autopilot.core
     n_ticks = int(round(duration * rates.inner_hz))

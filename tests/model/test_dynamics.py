@@ -34,8 +34,8 @@ def test_fast_right_hand_side_matches_the_printed_vector_form():
         x[3:7] /= np.linalg.norm(x[3:7])
         u = rng.normal(size=4) * 100.0
         v_f = rng.normal(size=3) * 0.3
-        fast = _rhs(x, u, v_f, *model._args)
-        ref = _rhs_reference(x, u, v_f, *model._args)
+        fast = _rhs(x, u, v_f, model._P)
+        ref = _rhs_reference(x, u, v_f, model._P)
         np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12)
 
 
