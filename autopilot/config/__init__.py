@@ -20,7 +20,9 @@ from autopilot.config.schema import (AUTOPILOT_SECTIONS, CONFIG_PROFILE_DEFAULT,
                                      GCS_LOSS_ACTIONS, PARAM, PROFILES, SECTION, STREAMS, VECTOR, Tables, check_value,
                                      read_values)
 from autopilot.config_io import ConfigError, Table
+from autopilot.control.allocation import FinActuators
 from autopilot.control.join import JoinParams
+from autopilot.control.outputs import N_OUTPUTS, Actuators, ChannelMap, Servo
 from autopilot.control.params import (DERIVATIVE_MODES, ControlModel, ControllerParams, DerivativeOptions,
                                       InnerGains, IntegratorParams, Limits, OuterGains, control_model)
 from autopilot.guidance.envelope import Envelope
@@ -87,6 +89,7 @@ class AutopilotConfig:
     gcs: GcsConfig = DEFAULT_GCS
     mission: Envelope = Envelope()    # [mission]: depth/speed/turn envelope, end action (autopilot.mission)
     profile: str = "paper"            # [controller] profile: the controller flown (autopilot.config.profiles)
+    actuators: Actuators | None = None  # [actuators] kind = fins: the model allocated to, the channel map
     values: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
     """The validated values this config was built from, by key path (autopilot.config.schema);
     empty for a config built by hand. Read-only: change values with `with_values`."""
@@ -138,6 +141,39 @@ def controller_params(v: Mapping[str, Any]) -> ControllerParams:
         join=JoinParams(**_fields(v, "join")), law=v["controller.law"], use_integral=v["controller.integral"])
 
 
+def actuators_of(v: Mapping[str, Any], envelope: Envelope | None = None) -> Actuators | None:
+    """The actuator model and channel map of [actuators], [actuators.*] and [servo.N] (None for
+    torque actuators), with their rules: the fins' speed ramp, a channel map that gives every
+    actuator exactly one channel, and missions no slower than the speed at which the fins steer."""
+    if v["actuators.kind"] != "fins":
+        return None
+    f = _fields(v, "actuators.fins")
+    p = _fields(v, "actuators.propeller")
+    if not f["speed_full"] > f["speed_min"]:
+        raise RuleError("actuators.fins.speed_full", f"must exceed speed_min ({f['speed_min']:g} m/s)")
+    if not p["rpm_max"] > p["rpm_min"]:
+        raise RuleError("actuators.propeller.rpm_max", f"must exceed rpm_min ({p['rpm_min']:g})")
+    fins = FinActuators(fin_area=np.full(4, f["area"]), lift_slope=f["lift_slope"], fin_x=f["x"],
+                        fin_radius=f["radius"], delta_max=np.radians(f["deflection_max_deg"]),
+                        speed_min=f["speed_min"], speed_full=f["speed_full"], weights=f["weights"],
+                        prop_diameter=p["diameter"], thrust_deduction=p["thrust_deduction"],
+                        advance_ratio=p["advance_ratio"], KT_0=p["KT_0"], KT_max=p["KT_max"], J_max=p["J_max"],
+                        rpm_min=p["rpm_min"], rpm_max=p["rpm_max"], rho=f["water_density"])
+    servos = []
+    for n in range(1, N_OUTPUTS + 1):
+        s = _fields(v, f"servo.{n}")
+        servos.append(Servo(function=s["function"], reversed=s["direction"] == "reversed", trim=s["trim"],
+                            min=s["min"], max=s["max"]))
+    channels = ChannelMap(tuple(servos))
+    for index, problem in channels.problems():
+        raise RuleError(f"servo.{index + 1}.function" if index >= 0 else "servo", problem)
+    if envelope is not None and envelope.min_speed < fins.speed_full:
+        raise RuleError("mission.min_speed", f"must be at least the speed at which the fins steer fully "
+                                             f"(actuators.fins.speed_full = {fins.speed_full:g} m/s), "
+                                             f"got {envelope.min_speed:g}")
+    return Actuators(fins, channels)
+
+
 def build_config(v: Mapping[str, Any], source: str) -> AutopilotConfig:
     """The typed configuration of validated values `v` (every key of the autopilot sections);
     RuleError when a cross-field rule is broken."""
@@ -157,9 +193,10 @@ def build_config(v: Mapping[str, Any], source: str) -> AutopilotConfig:
                         alt_m=v["geodetic.origin_alt_m"])
     gcs = GcsConfig(heartbeat_timeout=v["gcs.heartbeat_timeout"], loss_action=v["gcs.loss_action"],
                     rates=_fields(v, "gcs.rates"), max_cycle_hz=v["gcs.max_cycle_hz"])
+    actuators = actuators_of(v, mission)
     return AutopilotConfig(controller=controller_params(v), rates=rates, failsafes=failsafes, source=source,
                            geodetic=geodetic, gcs=gcs, mission=mission, profile=v["controller.profile"],
-                           values=dict(v))
+                           values=dict(v), actuators=actuators)
 
 
 # -- files -----------------------------------------------------------------------------------------

@@ -31,6 +31,7 @@ from autopilot.config.schema import (BASELINE_SECTIONS, CONTROLLER_SECTIONS, PRO
 from autopilot.config_io import ConfigError, Table
 from autopilot.control.baseline import BaselineController, BaselineGains, BaselineParams
 from autopilot.control.controller import TrackingController
+from autopilot.control.outputs import Actuators
 from autopilot.control.params import ControllerParams
 
 PROFILE_DIR = CONFIG_DIR / "profiles"
@@ -49,18 +50,20 @@ Controller = TrackingController | BaselineController
 
 @dataclass(frozen=True)
 class Profile:
-    """A loaded profile: its name, kind ("tracking" or "baseline") and validated parameters."""
+    """A loaded profile: its name, kind ("tracking" or "baseline") and validated parameters,
+    and the actuators of the configuration it was laid over (None: torque actuators)."""
 
     name: str
     kind: str
     description: str
     params: ControllerParams | BaselineParams
     source: str
+    actuators: Actuators | None = None
 
     def controller(self) -> Controller:
         if self.kind == "baseline":
-            return BaselineController(self.params)
-        return TrackingController(self.params)
+            return BaselineController(self.params, self.actuators)
+        return TrackingController(self.params, self.actuators)
 
 
 def profile_index(name: str) -> int:
@@ -127,13 +130,13 @@ def _read_profile(name: str, base: AutopilotConfig, profile_dir: str | Path) -> 
     else:
         params = tracking
     return Profile(name=name, kind=kind, description=meta["profile.description"], params=params,
-                   source=f"{file} (over {base.source})")
+                   source=f"{file} (over {base.source})", actuators=base.actuators)
 
 
 def _tracking(config: AutopilotConfig, name: str) -> TrackingController:
     """`paper` and `simple`: the config's own tables, so the gain parameters act on them."""
     params = config.controller if name == "paper" else config.controller._replace(law="simple")
-    return TrackingController(params)
+    return TrackingController(params, config.actuators)
 
 
 class Profiles:
@@ -167,7 +170,9 @@ class Profiles:
             return _tracking(config, name)
         prof = self.get(name)
         params = prof.params._replace(limits=config.controller.limits)
-        return BaselineController(params) if prof.kind == "baseline" else TrackingController(params)
+        if prof.kind == "baseline":
+            return BaselineController(params, config.actuators)
+        return TrackingController(params, config.actuators)
 
 
 def load_profiles(config_file: str | Path = DEFAULT_AUTOPILOT, profile_dir: str | Path = PROFILE_DIR) -> Profiles:

@@ -22,6 +22,8 @@ from typing import Any, Iterable
 
 from autopilot.config_io import REQUIRED, ConfigError, Table
 from autopilot.control.join import JoinParams
+from autopilot.control.outputs import FUNCTIONS as OUTPUT_FUNCTIONS
+from autopilot.control.outputs import N_OUTPUTS
 from autopilot.control.params import DERIVATIVE_MODES
 from autopilot.guidance.envelope import END_ACTIONS, Envelope
 
@@ -37,6 +39,8 @@ STREAMS = ("sys_status", "attitude", "attitude_quaternion", "local_position_ned"
 """Telemetry streams of the GCS links ([gcs.rates], docs/gcs.md)."""
 LAWS = ("proposed", "simple")
 PROFILE_KINDS = ("tracking", "baseline")
+ACTUATOR_KINDS = ("torque", "fins")
+"""[actuators] kind: thrust and torque actuators (the paper's vehicle), or a propeller and four fins."""
 
 FLOAT, INT, BOOL, CHOICE, TEXT, VECTOR = "float", "int", "bool", "choice", "string", "vector"
 
@@ -209,7 +213,7 @@ _JOIN = JoinParams()
 
 SECTIONS: tuple[Section, ...] = (
     section("model", "controller", "Control model of Section IV: axisymmetric, diagonal estimates. "
-                                   "The controller never sees config/vehicle.toml (the simulator's truth).",
+                                   "The controller never sees the truth tables of config/vehicles/ (the simulator's).",
             num("mass", "m, the vehicle's mass", range=POSITIVE, unit="kg"),
             vec("added_mass", "diagonal of the added mass M_a: axisymmetric (second = third), and "
                               "m_a1 < m_a2 (a slender body); m1 = m + m_a1, m2 = m + m_a2",
@@ -336,6 +340,61 @@ SECTIONS: tuple[Section, ...] = (
                    mavlink="MIS_END_ACT", mav_index=31),
             Param("max_items", INT, "most items a mission may hold", _ENV.max_items, Range(1, 65535)),
             required=False),
+    section("actuators", "autopilot", "What the vehicle's actuators are (autopilot/control/allocation.py): "
+                                      "torque (T and Gamma on the bus, the paper's vehicle) or fins (a "
+                                      "propeller and four fins: the saturation stage allocates (T, Gamma) to "
+                                      "rpm and fin angles and the bus carries the [servo.N] channels).",
+            choice("kind", "torque or fins", ACTUATOR_KINDS, "torque"),
+            required=False),
+    section("actuators.fins", "autopilot", "The autopilot's model of four fins (kind = fins; defaults: "
+                                           "REMUS 100, Fossen 2021): 0 top, 1 bottom rudder, 2 port, 3 "
+                                           "starboard stern plane, lift 1/2 rho U^2 area lift_slope delta.",
+            num("area", "area of each fin", 0.00665, POSITIVE, "m^2"),
+            vec("lift_slope", "C_L_delta of the top, bottom, port, starboard fin", (0.5, 0.5, 0.7, 0.7),
+                POSITIVE, "1/rad", size=4),
+            num("x", "position of the fins' centre of pressure along the body (negative: aft of B)",
+                -0.8, Range(-100.0, 0.0, hi_open=True), "m"),
+            num("radius", "radial offset of each fin from the axis (their roll lever)", 0.1, NONNEG, "m"),
+            num("deflection_max_deg", "|delta| of every fin", 15.0, Range(0.0, 45.0, lo_open=True), "deg"),
+            num("speed_min", "surge speed below which nothing is allocated (fins centred)", 0.3, NONNEG, "m/s"),
+            num("speed_full", "surge speed from which the fins may use their full deflection (linear ramp "
+                              "from speed_min)", 0.6, POSITIVE, "m/s"),
+            vec("weights", "weights of the roll, pitch and yaw torque errors when the fins saturate",
+                (0.3, 1.0, 1.0), POSITIVE, "1", size=3),
+            num("water_density", "rho", 1026.0, POSITIVE, "kg/m^3"),
+            required=False),
+    section("actuators.propeller", "autopilot", "The autopilot's model of the propeller (kind = fins; "
+                                                "defaults: REMUS 100): (1 - t) rho D^4 (K_T0 n^2 + "
+                                                "(K_Tmax - K_T0)/J_max (V_a/D) n), V_a = advance_ratio U.",
+            num("diameter", "D", 0.14, POSITIVE, "m"),
+            num("thrust_deduction", "t", 0.1, Range(0.0, 0.9), "1"),
+            num("advance_ratio", "V_a / U", 0.944, Range(0.0, 1.0, lo_open=True), "1"),
+            num("KT_0", "K_T at J = 0", 0.4566, POSITIVE, "1"),
+            num("KT_max", "K_T at J_max", 0.1798, NONNEG, "1"),
+            num("J_max", "advance ratio of KT_max", 0.6632, POSITIVE, "1"),
+            num("rpm_min", "slowest commanded rpm (0: forward only)", 0.0, NONNEG, "rpm"),
+            num("rpm_max", "fastest rpm, the ESC's full scale", 1525.0, POSITIVE, "rpm"),
+            required=False),
+    section("servo", "autopilot", "Output channels of a finned vehicle ([actuators] kind = fins), one table "
+                                  "per channel, [servo.1] ... [servo.8]; not used by a torque vehicle. The "
+                                  "defaults: channel 1 propeller, 2-5 top, bottom, port, starboard fin.",
+            required=False),
+    *(section(f"servo.{n}", "autopilot", f"Output channel {n} (kind = fins; ArduPilot's SERVO{n}_*): the "
+                                         "actuator it drives and how (autopilot/control/outputs.py); outputs "
+                                         "are normalised, -1..1 the ESC's or servo's full scale.",
+              choice("function", "actuator on this channel", OUTPUT_FUNCTIONS,
+                     OUTPUT_FUNCTIONS[n] if n < len(OUTPUT_FUNCTIONS) else "none",
+                     mavlink=f"SERVO{n}_FUNCTION", mav_index=33 + 5 * (n - 1)),
+              choice("direction", "reversed: the servo turns against the channel's sign", ("normal", "reversed"),
+                     "normal", mavlink=f"SERVO{n}_REVERSED", mav_index=34 + 5 * (n - 1)),
+              num("trim", "output at a zero command", 0.0, Range(-1.0, 1.0), "1", mavlink=f"SERVO{n}_TRIM",
+                  mav_index=35 + 5 * (n - 1)),
+              num("min", "lowest output", -1.0, Range(-1.0, 1.0), "1", mavlink=f"SERVO{n}_MIN",
+                  mav_index=36 + 5 * (n - 1)),
+              num("max", "highest output", 1.0, Range(-1.0, 1.0), "1", mavlink=f"SERVO{n}_MAX",
+                  mav_index=37 + 5 * (n - 1)),
+              required=False)
+      for n in range(1, N_OUTPUTS + 1)),
     section("profile", "profile", "What a profile file is (config/profiles/<name>.toml).",
             choice("kind", "tracking (the law of Proposition 2) or baseline (autopilot.control.baseline)",
                    PROFILE_KINDS),

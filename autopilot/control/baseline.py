@@ -17,7 +17,8 @@ PID pole placement §12.2), written as a real competitor:
 
 The Munk terms are the optional feed-forward −((M̂V) × V)_i of the control model (the same
 term as in the inner loop (14)); they cancel most of the slender body's destabilising moment.
-Saturation goes through `saturation.saturate`, and each integrator stops growing while its
+Saturation goes through `saturation.saturation_stage` (with an actuator model, the allocation
+to the fins and propeller, whose shortfall the flags report), and each integrator stops growing while its
 actuator is clipped in the direction the error pushes (conditional integration, as
 ArduPilot's AC_PID::update_i), is clamped, and only integrates inside its error zone.
 
@@ -37,7 +38,8 @@ from autopilot.control.controller import DIAG, N_DIAG, ActuatorCommand, Diagnost
 from autopilot.control.layout import Layout
 from autopilot.control.params import ControlModel, Limits, check_model, read_limits, read_model
 from autopilot.control.reference import ReferenceSample
-from autopilot.control.saturation import saturate
+from autopilot.control.allocation import NONE as NO_ALLOCATION
+from autopilot.control.saturation import saturation_stage
 
 
 class BaselineGains(NamedTuple):
@@ -147,8 +149,8 @@ def _integrate_protected(I, e, flag, dt, limit, zone):
 
 
 @njit(cache=True)
-def _baseline_tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
-    """One tick of the conventional autopilot; returns (T, Γ, flags, S_next, diag)."""
+def _baseline_tick(P, A, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
+    """One tick of the conventional autopilot; returns (T, Γ, flags, S_next, diag, actuators)."""
     model, g, limits = _unpack_baseline(P)
     m1, m2, k_dl1, k_dq1, J = model.m1, model.m2, model.k_dl1, model.k_dq1, model.J
     U_a, Delta, speed_max, theta_max = g.U_a, g.Delta, g.speed_max, g.theta_max
@@ -204,7 +206,7 @@ def _baseline_tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
         # −(M̂V) × V on the pitch and yaw axes, M̂ = diag(m1, m2, m2) (as in (14))
         Gamma[1] -= (m2 * V[2] * V[0] - m1 * V[0] * V[2])
         Gamma[2] -= (m1 * V[0] * V[1] - m2 * V[1] * V[0])
-    T, Gamma_sat, flags = saturate(T_cmd, Gamma, limits)
+    T, Gamma_sat, flags, act = saturation_stage(T_cmd, Gamma, limits, A, V)
 
     S_next = np.empty(N_STATE)
     S_next[_S.I_u] = _integrate_protected(S[_S.I_u], e_u, flags[0], dt, g.I_u_max, 1e9)
@@ -219,7 +221,7 @@ def _baseline_tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
     diag[_OMEGA_D_Z] = r_d
     diag[_D.T_cmd] = T_cmd
     diag[_D.Gamma_cmd] = Gamma
-    return T, Gamma_sat, flags, S_next, diag
+    return T, Gamma_sat, flags, S_next, diag, act
 
 
 class BaselineState(NamedTuple):
@@ -233,13 +235,16 @@ class BaselineController:
 
     law = "baseline"
 
-    def __init__(self, params: BaselineParams):
+    def __init__(self, params: BaselineParams, actuators=None):
+        """`actuators`: the vehicle's actuator model (allocation.Actuators), None: torque actuators."""
         g = params.gains
         for name in ("U_a", "Delta", "speed_max", "omega_psi", "omega_theta", "omega_phi", "tau_drift"):
             if not getattr(g, name) > 0:
                 raise ValueError(f"baseline gain {name} must be > 0, got {getattr(g, name)!r}")
         self.params = params
         self._P = pack_baseline(params)
+        self.actuators = actuators
+        self._A = actuators.packed if actuators is not None else NO_ALLOCATION
 
     def initial_state(self) -> BaselineState:
         """Integrators at zero, drift angles at zero."""
@@ -247,8 +252,9 @@ class BaselineController:
 
     def step(self, state: BaselineState, meas: Measurement, ref: ReferenceSample,
              dt: float) -> tuple[ActuatorCommand, BaselineState, Diagnostics]:
-        T, Gamma, flags, S, diag = _baseline_tick(self._P, state.x, meas.xi, meas.R, meas.V,
-                                                  meas.Omega, ref.xi, ref.v, ref.a, dt)
+        T, Gamma, flags, S, diag, act = _baseline_tick(self._P, self._A, state.x, meas.xi, meas.R, meas.V,
+                                                       meas.Omega, ref.xi, ref.v, ref.a, dt)
         if not (math.isfinite(T) and np.all(np.isfinite(Gamma))):
             raise FloatingPointError("baseline controller produced a non-finite command")
-        return ActuatorCommand(T, Gamma, flags), BaselineState(S), Diagnostics(diag)
+        return (ActuatorCommand(T, Gamma, flags, act if self.actuators is not None else None), BaselineState(S),
+                Diagnostics(diag))

@@ -27,7 +27,8 @@ from autopilot.control.params import (LAW_SIMPLE, LAWS, PARAMS, ControllerParams
                                       read_derivatives, read_gains, read_inner, read_integrator,
                                       read_limits, read_model)
 from autopilot.control.reference import ReferenceSample
-from autopilot.control.saturation import clip_axis, saturate
+from autopilot.control.allocation import NONE as NO_ALLOCATION
+from autopilot.control.saturation import clip_axis, saturation_stage
 from autopilot.geometry import cross
 
 DIAG = Layout([
@@ -117,11 +118,14 @@ class ControllerState(NamedTuple):
 
 
 class ActuatorCommand(NamedTuple):
-    """Saturated command: T (N), Γ (N·m, body FRD), flags (−1/0/+1 for T, Γ1..3)."""
+    """Saturated command: T (N), Γ (N·m, body FRD), flags (−1/0/+1 for T, Γ1..3); for a vehicle
+    with an actuator model (allocation.py), T and Γ are what its actuators achieve and
+    `actuators` their commands (n rpm, δ_top, δ_bottom, δ_port, δ_starboard rad)."""
 
     thrust: float
     torque: np.ndarray
     flags: np.ndarray
+    actuators: np.ndarray | None = None
 
 
 class Diagnostics:
@@ -277,13 +281,14 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
 
 
 @njit(cache=True)
-def _inner(model, inner, limits, I_Omega, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
-    """Inner loop (14), saturation and the anti-windup update of I_Ω̃; fills diag's inner fields."""
+def _inner(model, inner, limits, A, I_Omega, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
+    """Inner loop (14), saturation (and allocation, with an actuator model A) and the
+    anti-windup update of I_Ω̃; fills diag's inner fields."""
     Gamma_cmd, Omega_tilde = inner_torque(model, inner, R, V, Omega, Omega_d, Omega_d_dot, I_Omega)
-    T, Gamma, flags = saturate(T_cmd, Gamma_cmd, limits)
+    T, Gamma, flags, act = saturation_stage(T_cmd, Gamma_cmd, limits, A, V)
     I_Omega_next = inner_integrator_step(I_Omega, Omega_tilde, flags, dt, inner.anti_windup)
     _diag_inner(diag, Omega_tilde, Gamma_cmd)
-    return T, Gamma, flags, I_Omega_next
+    return T, Gamma, flags, I_Omega_next, act
 
 
 def pack_params(p: ControllerParams) -> np.ndarray:
@@ -302,18 +307,18 @@ def _unpack(P):
 
 
 @njit(cache=True)
-def _tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
+def _tick(P, A, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
     """Outer and inner loop at one rate in one compiled call (the hot path of campaigns)."""
     model, gains, integ, inner, limits, deriv, join, simple, use_integral = _unpack(P)
     I, I_dot, u, I_Omega, f_filt, f_primed, J = _unpack_state(S)
     T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(
         model, gains, integ, limits, deriv.f_p_dot, deriv.tau, simple, use_integral, join,
         I, I_dot, u, f_filt, f_primed, J, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
-    T, Gamma, flags, I_Omega_next = _inner(model, inner, limits, I_Omega, R, V, Omega, T_cmd,
-                                           Omega_d, Omega_d_dot, dt, diag)
+    T, Gamma, flags, I_Omega_next, act = _inner(model, inner, limits, A, I_Omega, R, V, Omega, T_cmd,
+                                                Omega_d, Omega_d_dot, dt, diag)
     S_next = _pack_state(I_next, I_dot_next, u_next, I_Omega_next, f_filt, True, J_next)
     finite = np.isfinite(T) and np.all(np.isfinite(Gamma))
-    return T, Gamma, flags, S_next, diag, finite
+    return T, Gamma, flags, S_next, diag, finite, act
 
 
 @njit(cache=True)
@@ -328,14 +333,14 @@ def _outer_packed(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
 
 
 @njit(cache=True)
-def _inner_packed(P, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
+def _inner_packed(P, A, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
     model, gains, integ, inner, limits, deriv, join, simple, use_integral = _unpack(P)
-    T, Gamma, flags, I_Omega_next = _inner(model, inner, limits, S[_S.I_Omega], R, V, Omega, T_cmd,
-                                           Omega_d, Omega_d_dot, dt, diag)
+    T, Gamma, flags, I_Omega_next, act = _inner(model, inner, limits, A, S[_S.I_Omega], R, V, Omega, T_cmd,
+                                                Omega_d, Omega_d_dot, dt, diag)
     S_next = S.copy()
     S_next[_S.I_Omega] = I_Omega_next
     finite = np.isfinite(T) and np.all(np.isfinite(Gamma))
-    return T, Gamma, flags, S_next, finite
+    return T, Gamma, flags, S_next, finite, act
 
 
 class OuterOutput(NamedTuple):
@@ -349,11 +354,15 @@ class OuterOutput(NamedTuple):
 class TrackingController:
     """The paper's controller ("proposed", Prop. 2) or the comparison law ("simple", (21))."""
 
-    def __init__(self, params: ControllerParams):
+    def __init__(self, params: ControllerParams, actuators=None):
+        """`actuators`: the vehicle's actuator model (allocation.Actuators, from [actuators] of
+        the configuration) for the saturation stage to allocate to; None: torque actuators."""
         if params.law not in LAWS:
             raise ValueError(f"unknown control law {params.law!r}: choose one of {', '.join(LAWS)}")
         self.params = params
         self._P = pack_params(params)
+        self.actuators = actuators
+        self._A = actuators.packed if actuators is not None else NO_ALLOCATION
 
     def initial_state(self) -> ControllerState:
         """I_ξ̃ = İ_ξ̃ = 0 (inside the bounds of (29)), u(0) = −e1 (22), I_Ω̃ = 0."""
@@ -382,18 +391,19 @@ class TrackingController:
         forward with its feed-forward rate: Ω_d + Ω̇_d·since_outer."""
         Omega_d = setpoint.Omega_d + setpoint.Omega_d_dot * since_outer
         scratch = diag.values if diag is not None else np.zeros(N_DIAG)
-        T, Gamma, flags, S, finite = _inner_packed(self._P, state.x, meas.R, meas.V, meas.Omega,
-                                                   setpoint.thrust, Omega_d, setpoint.Omega_d_dot,
-                                                   dt, scratch)
+        T, Gamma, flags, S, finite, act = _inner_packed(self._P, self._A, state.x, meas.R, meas.V, meas.Omega,
+                                                        setpoint.thrust, Omega_d, setpoint.Omega_d_dot,
+                                                        dt, scratch)
         if not finite:
             raise FloatingPointError("controller produced a non-finite command")
-        return ActuatorCommand(T, Gamma, flags), ControllerState(S)
+        return ActuatorCommand(T, Gamma, flags, act if self.actuators is not None else None), ControllerState(S)
 
     def step(self, state: ControllerState, meas: Measurement, ref: ReferenceSample,
              dt: float) -> tuple[ActuatorCommand, ControllerState, Diagnostics]:
         """Outer and inner loop at one rate: one control tick."""
-        T, Gamma, flags, S, diag, finite = _tick(self._P, state.x, meas.xi, meas.R, meas.V, meas.Omega,
-                                                 ref.xi, ref.v, ref.a, ref.j, dt)
+        T, Gamma, flags, S, diag, finite, act = _tick(self._P, self._A, state.x, meas.xi, meas.R, meas.V,
+                                                      meas.Omega, ref.xi, ref.v, ref.a, ref.j, dt)
         if not finite:
             raise FloatingPointError("controller produced a non-finite command")
-        return ActuatorCommand(T, Gamma, flags), ControllerState(S), Diagnostics(diag)
+        return (ActuatorCommand(T, Gamma, flags, act if self.actuators is not None else None), ControllerState(S),
+                Diagnostics(diag))

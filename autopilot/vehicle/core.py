@@ -2,7 +2,9 @@
 
 It ties the controller to a reference and to the bus contract: the reference is sampled at
 the frame's time stamp (minus the mission's time origin), the command is the controller's
-saturated output, normalised to the actuators' full scale. A non-finite controller output
+saturated output, normalised to the actuators' full scale; for a vehicle with real actuators
+(the controller's `actuators`, autopilot.control.outputs) the frame also carries the channel
+outputs of the allocated actuator commands, through the configured channel map. A non-finite controller output
 never leaves the core: it latches the `controller` failsafe and sends zeros.
 
 A controller with `outer()`/`inner()` (TrackingController) runs multi-rate; one with only
@@ -177,8 +179,11 @@ class ControlCore:
         return self.inner_tick(frame, dt)
 
     def _frame(self, frame: StateFrame, command: ActuatorCommand) -> ActuatorFrame:
+        actuators = getattr(self.controller, "actuators", None)
+        outputs = None if actuators is None else actuators.outputs(command.actuators)
         return ActuatorFrame(time_usec=frame.time_usec, thrust=command.thrust / self.limits.thrust_max,
-                             torque=np.asarray(command.torque) / self._torque_max, armed=self.armed)
+                             torque=np.asarray(command.torque) / self._torque_max, armed=self.armed,
+                             outputs=outputs)
 
     def zero(self, frame: StateFrame) -> TickResult:
         """Zero thrust and torque: the vehicle is neutrally buoyant and bottom-heavy, it rights itself."""

@@ -56,7 +56,8 @@ def test_mavlink_parameters_are_todays_contract_in_todays_order():
                      "CTL_KI_Z", "CTL_ETA", "CTL_KU", "CTL_EPS", "CTL_KLAMBDA", "INT_IDD_MAX", "INT_DELTA",
                      "INT_KPI", "INT_KVI", "INR_K1_X", "INR_K1_Y", "INR_K1_Z", "INR_K2_X", "INR_K2_Y", "INR_K2_Z",
                      "DRV_TAU", "LIM_THRUST", "LIM_TORQUE_X", "LIM_TORQUE_Y", "LIM_TORQUE_Z", "FS_STALE_TMO",
-                     "FS_LINK_TMO", "FS_GCS_TMO", "FS_GCS_ACT", "MIS_END_ACT", "CTL_PROFILE"]
+                     "FS_LINK_TMO", "FS_GCS_TMO", "FS_GCS_ACT", "MIS_END_ACT", "CTL_PROFILE"] + [
+                     f"SERVO{n}_{what}" for n in range(1, 9) for what in ("FUNCTION", "REVERSED", "TRIM", "MIN", "MAX")]
     keys = {p.name: (p.key, p.index) for p in PARAMS}
     assert keys["CTL_KP1"] == ("gains.k_p1", None) and keys["CTL_KXI_Z"] == ("gains.K_xi", 2)
     assert keys["DRV_TAU"] == ("derivatives.filter_tau", None) and keys["FS_GCS_TMO"] == ("gcs.heartbeat_timeout", None)
