@@ -100,7 +100,7 @@ class AutopilotConfig:
         if not self.values:
             raise ConfigError(f"{self.source}: this configuration was not built from declared values")
         checked = {key: check_value(key, value) for key, value in changes.items()}
-        return build_config({**self.values, **checked}, self.source)
+        return build_config({**self.values, **checked}, self.source, check_outputs=False)
 
 
 class RuleError(ConfigError):
@@ -141,10 +141,13 @@ def controller_params(v: Mapping[str, Any]) -> ControllerParams:
         join=JoinParams(**_fields(v, "join")), law=v["controller.law"], use_integral=v["controller.integral"])
 
 
-def actuators_of(v: Mapping[str, Any], envelope: Envelope | None = None) -> Actuators | None:
+def actuators_of(v: Mapping[str, Any], envelope: Envelope | None = None, check_outputs: bool = True
+                 ) -> Actuators | None:
     """The actuator model and channel map of [actuators], [actuators.*] and [servo.N] (None for
     torque actuators), with their rules: the fins' speed ramp, a channel map that gives every
-    actuator exactly one channel, and missions no slower than the speed at which the fins steer."""
+    actuator exactly one channel (`check_outputs`; a PARAM_SET may pass through an incomplete
+    map while channels are reassigned one at a time, and the pre-arm check refuses to arm with
+    it: `Actuators.problems`), and missions no slower than the speed at which the fins steer."""
     if v["actuators.kind"] != "fins":
         return None
     f = _fields(v, "actuators.fins")
@@ -165,7 +168,7 @@ def actuators_of(v: Mapping[str, Any], envelope: Envelope | None = None) -> Actu
         servos.append(Servo(function=s["function"], reversed=s["direction"] == "reversed", trim=s["trim"],
                             min=s["min"], max=s["max"]))
     channels = ChannelMap(tuple(servos))
-    for index, problem in channels.problems():
+    for index, problem in channels.problems() if check_outputs else ():
         raise RuleError(f"servo.{index + 1}.function" if index >= 0 else "servo", problem)
     if envelope is not None and envelope.min_speed < fins.speed_full:
         raise RuleError("mission.min_speed", f"must be at least the speed at which the fins steer fully "
@@ -174,9 +177,10 @@ def actuators_of(v: Mapping[str, Any], envelope: Envelope | None = None) -> Actu
     return Actuators(fins, channels)
 
 
-def build_config(v: Mapping[str, Any], source: str) -> AutopilotConfig:
+def build_config(v: Mapping[str, Any], source: str, check_outputs: bool = True) -> AutopilotConfig:
     """The typed configuration of validated values `v` (every key of the autopilot sections);
-    RuleError when a cross-field rule is broken."""
+    RuleError when a cross-field rule is broken (the output channel map's only with
+    `check_outputs`: see actuators_of)."""
     rates = Rates(**_fields(v, "rates"))
     ratio = rates.inner_hz / rates.control_hz
     if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
@@ -193,7 +197,7 @@ def build_config(v: Mapping[str, Any], source: str) -> AutopilotConfig:
                         alt_m=v["geodetic.origin_alt_m"])
     gcs = GcsConfig(heartbeat_timeout=v["gcs.heartbeat_timeout"], loss_action=v["gcs.loss_action"],
                     rates=_fields(v, "gcs.rates"), max_cycle_hz=v["gcs.max_cycle_hz"])
-    actuators = actuators_of(v, mission)
+    actuators = actuators_of(v, mission, check_outputs)
     return AutopilotConfig(controller=controller_params(v), rates=rates, failsafes=failsafes, source=source,
                            geodetic=geodetic, gcs=gcs, mission=mission, profile=v["controller.profile"],
                            values=dict(v), actuators=actuators)

@@ -35,7 +35,8 @@ CONFIG_PROFILE_DEFAULT = "tuned"
 GCS_LOSS_ACTIONS = ("continue", "loiter", "surface")
 STREAMS = ("sys_status", "attitude", "attitude_quaternion", "local_position_ned", "global_position_int",
            "gps_global_origin", "home_position", "position_target_local_ned", "actuator_output_status",
-           "named_value_float", "mission_current", "extended_sys_state", "nav_controller_output")
+           "named_value_float", "mission_current", "extended_sys_state", "nav_controller_output",
+           "servo_output_raw")
 """Telemetry streams of the GCS links ([gcs.rates], docs/gcs.md)."""
 LAWS = ("proposed", "simple")
 PROFILE_KINDS = ("tracking", "baseline")

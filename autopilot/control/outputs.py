@@ -99,6 +99,11 @@ class Actuators:
         """Actuator commands (n rpm, δ rad) as fractions of full scale (n / n_max, δ / δ_max)."""
         return np.asarray(act, dtype=float) / self._full_scale
 
+    @property
+    def problems(self) -> list[str]:
+        """Sentences for what is wrong with the channel map (none: every actuator has one channel)."""
+        return [(f"servo.{i + 1}: " if i >= 0 else "") + p for i, p in self.channels.problems()]
+
     def outputs(self, act: np.ndarray | None) -> np.ndarray:
         """The channel values of actuator commands (None: every actuator at rest)."""
         c = np.zeros(len(ACTUATOR_NAMES)) if act is None else self.normalised(act)

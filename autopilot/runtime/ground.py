@@ -89,6 +89,8 @@ class GroundSegment:
             lim = core.limits
             s.actuators = np.concatenate([[r.command.thrust / lim.thrust_max],
                                           np.asarray(r.command.torque) / np.asarray(lim.torque_max)])
+            if r.frame.outputs is not None:          # a finned vehicle: its output channels
+                s.actuators = np.asarray(r.frame.outputs, dtype=float)
             flags = np.asarray(r.command.flags)
             s.named["sat"] = float(sum(1 << i for i in range(len(flags)) if flags[i] != 0))
             if r.reference is not None:

@@ -102,6 +102,9 @@ def main(argv=None) -> int:
         params = ParamTable(base)
         applied = params.apply_overrides(overrides, str(files.params))
         config = params.config
+        if config.actuators is not None and config.actuators.problems:   # saved SERVOn_* values
+            raise ConfigError(f"{files.params}: the output channel map with the saved parameters "
+                              f"{config.actuators.problems[0]}")
         mission = load_trajectory_mission(args.mission) if args.mission else None
     except ConfigError as exc:
         print(f"auv-autopilot: configuration error: {exc}", file=sys.stderr)

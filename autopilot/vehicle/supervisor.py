@@ -155,6 +155,8 @@ class Supervisor:
         params = self.law_params()
         if speed is not None and params is not None:
             problems += [f"{v.message} ({speed:g} m/s)" for v in check_gain_conditions(params, speed)]
+        if self.config.actuators is not None:     # a finned vehicle's output channel map (SERVOn_*)
+            problems += [f"output channel map: {p}" for p in self.config.actuators.problems]
         decision = self.modes.arm(problems)
         if not decision.accepted:
             return Outcome.refused(f"Arm refused: {decision.reason}")

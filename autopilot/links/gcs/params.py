@@ -135,6 +135,8 @@ class ParamTable:
         except ConfigError as exc:     # a cross-field rule (RuleError names the key)
             return SetResult(False, old, self.config, f"{name}: {exc}")
         warning = ""
+        if candidate.actuators is not None and candidate.actuators.problems:
+            warning = f"{name}: output channel map {candidate.actuators.problems[0]}: arming will be refused"
         if max_ref_speed is not None:
             violations = check_gain_conditions(candidate.controller, max_ref_speed)
             if violations and armed:

@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from autopilot.config import Geodetic  # noqa: E402
 from autopilot.geometry import quat_to_euler, quat_to_rot  # noqa: E402
+from autopilot.links.gcs.outputs import servo_output_raw  # noqa: E402
 
 M = mavlink2
 
@@ -40,6 +41,7 @@ STREAM_IDS = {
     "mission_current": M.MAVLINK_MSG_ID_MISSION_CURRENT,
     "extended_sys_state": M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
     "nav_controller_output": M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT,
+    "servo_output_raw": M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
 }
 STREAM_BY_ID = {v: k for k, v in STREAM_IDS.items()}
 
@@ -68,7 +70,8 @@ class Snapshot:
     ref_xi: np.ndarray | None = None     # current reference, NED
     ref_v: np.ndarray | None = None
     ref_a: np.ndarray | None = None
-    actuators: np.ndarray = field(default_factory=lambda: np.zeros(4))   # T/T_max, Γ/Γ_max
+    actuators: np.ndarray = field(default_factory=lambda: np.zeros(4))   # T/T_max, Γ/Γ_max; a finned
+                                         # vehicle's output channels (docs/sim-link.md)
     named: dict[str, float] = field(default_factory=dict)                # NAMED_VALUE_FLOAT
     home_ned: np.ndarray | None = None
     mission_seq: int = 0
@@ -221,6 +224,8 @@ def build(stream: str, s: Snapshot, g: Geodetic) -> list:
     if stream == "actuator_output_status":
         out = [float(v) for v in s.actuators] + [0.0] * (32 - len(s.actuators))
         return [M.MAVLink_actuator_output_status_message(s.time_usec, (1 << len(s.actuators)) - 1, out)]
+    if stream == "servo_output_raw":
+        return [servo_output_raw(s.actuators, s.time_usec)]
     if stream == "nav_controller_output":
         msg = nav_controller_output(s)
         return [msg] if msg is not None else []
