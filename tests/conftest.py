@@ -40,3 +40,10 @@ def compiled_kernels():
         run_closed_loop(params._replace(derivatives=params.derivatives._replace(f_p_dot=mode)),
                         load_vehicle(), load_scenario(), duration=0.05)
     run_closed_loop(make_controller("baseline"), load_vehicle(), load_scenario(), duration=0.05)
+    # a finned vehicle: REMUS 100's dynamics and the allocation in both controllers' saturation stage
+    from autopilot.vehicle_file import read_vehicle_file
+
+    remus = read_vehicle_file("remus100")
+    for profile in ("tuned", "paper", "baseline"):
+        run_closed_loop(make_controller(profile, remus.autopilot, remus.profiles), load_vehicle("remus100"),
+                        load_scenario(remus.scenario), duration=0.05)

@@ -24,8 +24,10 @@ DEFAULT_OUT = Path("out") / "demo"
 STALL_S = 30.0          # s wall without the vehicle's time advancing: the flight is stuck
 
 HELP = """\
-Start `auv-sim run` and `auv-autopilot` on free loopback ports, fly the paper's circle (the
-scenario's initial error, ocean current and actuator limits), show live progress (time, |ξ̃|,
+Start `auv-sim run` and `auv-autopilot` on free loopback ports for the vehicle of --vehicle
+(paper, the default, or remus100: everything else follows from it), fly its mission (the
+paper's circle; REMUS's 50 m circle at 1.5 m/s) from its scenario (the initial error, ocean
+current and actuator limits), show live progress (time, |ξ̃|,
 T, Γ, loop rate, failsafe) from the autopilot's status lines, stop both at the end or on
 Ctrl-C, then write into --out: run.auvlog (the autopilot's tick log, docs/logs.md), the
 figures of `auv paper`, metrics.json, and each process's output (sim.log, autopilot.log).
@@ -41,7 +43,7 @@ Exit status 0 success, 1 a process failed or the flight was interrupted, 2 bad a
 def add_parser(subparsers) -> None:
     from auv_tools.commands._run import add_vehicle_option
 
-    p = subparsers.add_parser("demo", help="fly the paper scenario with auv-sim and auv-autopilot as two processes",
+    p = subparsers.add_parser("demo", help="fly a vehicle's scenario with auv-sim and auv-autopilot as two processes",
                               description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--transport", choices=("mavlink", "zenoh"), default="mavlink",
                    help="vehicle bus between the two processes (default mavlink)")
@@ -49,8 +51,8 @@ def add_parser(subparsers) -> None:
     pace.add_argument("--realtime", action="store_true", help="no lockstep: both processes on the wall clock")
     pace.add_argument("--speed", type=speed_factor, default=1.0, metavar="F|max",
                       help="lockstep speed: simulated s per wall s, or max (default 1)")
-    p.add_argument("--duration", type=positive_float, default=200.0, metavar="S",
-                   help="simulated seconds to fly (default 200, the paper's)")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                   help="simulated seconds to fly (default: the scenario's; 200 s for the paper, 400 s for remus100)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                    help=f"directory for the log, figures and metrics (default {DEFAULT_OUT})")
     add_vehicle_option(p)
@@ -189,6 +191,13 @@ def run(args: argparse.Namespace) -> int:
         err.print(f"auv demo: {exc}", highlight=False, markup=False)
         return EXIT_USAGE
     mission = args.mission or vehicle.mission or DEFAULT_MISSION
+    if args.duration is None:
+        from simulator.scenario import load_scenario
+        try:
+            args.duration = load_scenario(args.scenario or vehicle.scenario).duration
+        except ConfigError as exc:
+            err.print(f"auv demo: {exc}", highlight=False, markup=False)
+            return EXIT_USAGE
     out: Path = args.out
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -103,7 +103,10 @@ def _scale_symmetric(A: np.ndarray, rng: np.random.Generator, e: float) -> np.nd
 
 
 def perturb_vehicle(vehicle: VehicleParams, rng: np.random.Generator, e: float) -> VehicleParams:
-    """The vehicle with every mass, inertia, added-mass and damping entry scaled (module doc)."""
+    """The vehicle with every mass, inertia, added-mass and damping entry scaled (module doc);
+    another vehicle's truth perturbs itself (Remus100Params.perturbed)."""
+    if not isinstance(vehicle, VehicleParams):
+        return vehicle.perturbed(rng, e)
     for _ in range(100):
         m = vehicle.m * rng.uniform(1.0 - e, 1.0 + e)
         J0 = _scale_symmetric(vehicle.J0, rng, e)
