@@ -122,9 +122,10 @@ def field_values(kind: str, length: int) -> st.SearchStrategy:
 
 def messages(cls, **fixed) -> st.SearchStrategy:
     """Messages of pymavlink class `cls` with every field arbitrary (within its wire type) except `fixed`."""
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))     # array_lengths go in wire order
     fields = {}
-    for name, kind, length in zip(cls.fieldnames, cls.fieldtypes, cls.array_lengths):
-        fields[name] = st.just(fixed[name]) if name in fixed else field_values(kind, length)
+    for name, kind in zip(cls.fieldnames, cls.fieldtypes):
+        fields[name] = st.just(fixed[name]) if name in fixed else field_values(kind, lengths[name])
     return st.fixed_dictionaries(fields).map(lambda values: cls(**values))
 
 
