@@ -171,7 +171,6 @@ def test_fuzz_every_command_gets_one_valid_ack_on_its_link(c, answers):
         assert any(m.get_type() == "STATUSTEXT" for m in a.sent) or not vehicle.requests
 
 
-@pytest.mark.xfail(strict=True, reason="bug: ARM_DISARM with param1 NaN (or 0.25) disarms: service.py reads p >= 0.5")
 @budget(ci=300)
 @given(c=commands().filter(lambda c: c[0].command in VEHICLE_COMMANDS and for_us(c[1])))
 @example(c=(wire(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, math.nan, 0, 0, 0, 0, 0, 0)),

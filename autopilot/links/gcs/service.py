@@ -410,8 +410,10 @@ def _set_mode_request(base_mode: int, custom: float) -> SetMode | str:
 def _vehicle_request(cmd: int, p: tuple) -> Request | str | None:
     """The operator request a COMMAND_LONG/COMMAND_INT carries (a sentence when it cannot be
     one; None when the command is not about flying)."""
-    if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-        return Arm() if p[0] >= 0.5 else Disarm()
+    if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:     # param1 exactly 1 or 0: a garbled value must not disarm
+        if p[0] == 1.0 or p[0] == 0.0:
+            return Arm() if p[0] == 1.0 else Disarm()
+        return f"Arm/disarm refused: param1 {p[0]:g} must be 1 (arm) or 0 (disarm)"
     if cmd == M.MAV_CMD_DO_SET_MODE:
         return _set_mode_request(int(p[0]) if math.isfinite(p[0]) else 0, p[1])
     if cmd == M.MAV_CMD_MISSION_START:
