@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 from hypothesis import event, example, given
 from hypothesis import strategies as st
 
@@ -221,8 +220,6 @@ interval_commands = st.builds(
     floats32, st.just((1, 1)))
 
 
-@pytest.mark.xfail(strict=True, reason="bug: SET_MESSAGE_INTERVAL 3.4e38 us is accepted, then MESSAGE_INTERVAL "
-                                        "cannot pack the interval into its int32 (struct.error)")
 @budget(ci=200)
 @given(cmds=st.lists(st.tuples(interval_commands, st.booleans()), min_size=1, max_size=8),
        polls=st.lists(st.floats(0.0, 1e6), max_size=4))

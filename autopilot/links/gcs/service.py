@@ -42,6 +42,7 @@ FTP_HEADER = struct.Struct("<HBBBBBBI")   # seq, session, opcode, size, req_opco
 FTP_OPEN_OPCODES = {M.MAV_FTP_OPCODE_OPENFILERO, M.MAV_FTP_OPCODE_OPENFILEWO, M.MAV_FTP_OPCODE_LISTDIRECTORY,
                     M.MAV_FTP_OPCODE_CREATEFILE, M.MAV_FTP_OPCODE_CALCFILECRC, M.MAV_FTP_OPCODE_BURSTREADFILE}
 HEARTBEAT_PERIOD = 1.0     # s wall
+INT32_MAX = 2 ** 31 - 1    # MESSAGE_INTERVAL.interval_us is an int32 (about 36 minutes)
 
 
 _POS_IGNORE = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE | M.POSITION_TARGET_TYPEMASK_Z_IGNORE
@@ -323,8 +324,8 @@ class GcsService:
 
     def _set_interval(self, link: GcsLink, msg_id: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL on this link: −1 off, 0 the configured rate, > 0 µs."""
-        if msg_id not in STREAM_BY_ID or not math.isfinite(interval_us) or interval_us < -1:
-            return M.MAV_RESULT_DENIED      # not a stream of ours, or a nonsense interval
+        if msg_id not in STREAM_BY_ID or not math.isfinite(interval_us) or not -1 <= interval_us <= INT32_MAX:
+            return M.MAV_RESULT_DENIED      # not a stream of ours, or an interval MESSAGE_INTERVAL cannot report
         if interval_us == 0:
             link.schedule.intervals.pop(msg_id, None)
         elif interval_us < 0:
