@@ -136,6 +136,7 @@ class MissionProtocol:
         self.mission = verdict.mission
         self.current_seq = 0
         self.last_rejection = None
+        self._last_upload = None     # a repeated final ACK may only confirm the mission in force
         text = "Mission cleared" if cleared or not items else f"Mission accepted: {len(items)} items"
         return [self._ack(peer, M.MAV_MISSION_ACCEPTED)] + statustext(M.MAV_SEVERITY_INFO, text)
 

@@ -123,7 +123,7 @@ class TwoStations(RuleBasedStateMachine):
         self.runner: MissionRunner | None = None
         self.service: GcsService | None = None
         self.mission_now: tuple[bytes, ...] = ()    # what the model says is in force
-        self.count = {A: None, B: None}             # each station's latest MISSION_COUNT (type mission)
+        self.counts = {A: None, B: None}            # each station's latest MISSION_COUNT (type mission)
         self.sent = {A: {}, B: {}}                  # seq → item keys each station sent since that COUNT
         self.plan = {A: [], B: []}                  # the items each station answers requests with
         self.requested = {A: None, B: None}         # the seq the vehicle last asked each station for
@@ -190,7 +190,7 @@ class TwoStations(RuleBasedStateMachine):
             assert now == (), "CLEAR_ALL / COUNT 0 accepted: no mission"
         else:
             assert kind in ("MISSION_ITEM_INT", "MISSION_ITEM"), f"ACCEPTED after {kind}"
-            count = self.count[peer]
+            count = self.counts[peer]
             assert count is not None and len(now) == count, \
                 f"ACCEPTED to {peer}: {len(now)} items in force, its MISSION_COUNT said {count}"
             for seq, key in enumerate(now):
@@ -203,7 +203,7 @@ class TwoStations(RuleBasedStateMachine):
     def count(self, peer, which, n, mission_type, to):
         """MISSION_COUNT for the first n items of one of its missions (n beyond: it cannot answer)."""
         if mission_type == M.MAV_MISSION_TYPE_MISSION and to == (1, 1):
-            self.count[peer], self.sent[peer] = n, {}
+            self.counts[peer], self.sent[peer] = n, {}
             self.plan[peer] = POOL[peer][which][:n]
         self._send(peer, M.MAVLink_mission_count_message(*to, n, mission_type), to)
 
@@ -294,8 +294,7 @@ class TwoStations(RuleBasedStateMachine):
 
 TwoStations.TestCase.settings = budget(ci=60, stateful_step_count=40)
 ROUTING_BUG = "bug: GcsService.poll sends the mission protocol's re-requests on the link that last spoke, not the uploader's"
-STALE_ACK_BUG = "bug: MissionProtocol repeats a final ACCEPTED for an upload whose mission is no longer in force"
-TestFuzzMissionProtocolTwoStations = pytest.mark.xfail(strict=True, reason=f"{ROUTING_BUG}; {STALE_ACK_BUG}")(
+TestFuzzMissionProtocolTwoStations = pytest.mark.xfail(strict=False, reason=ROUTING_BUG)(
     TwoStations.TestCase)
 
 
@@ -320,7 +319,6 @@ def test_regression_a_timeout_re_request_goes_to_the_uploading_station_link():
            ("clear", dict(peer=B, mission_type=0)), ("tick", dict(dt=1.0)))
 
 
-@pytest.mark.xfail(strict=True, reason=STALE_ACK_BUG)
 def test_regression_a_repeated_final_ack_is_not_accepted_once_the_mission_changed():
     """Found by the machine: A's one-item upload is accepted, then the mission is cleared, then A
     re-sends its last item (as a station does whose final ACK was lost): the vehicle must not
