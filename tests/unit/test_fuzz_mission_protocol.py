@@ -19,7 +19,6 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import pytest
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
@@ -293,9 +292,7 @@ class TwoStations(RuleBasedStateMachine):
 
 
 TwoStations.TestCase.settings = budget(ci=60, stateful_step_count=40)
-ROUTING_BUG = "bug: GcsService.poll sends the mission protocol's re-requests on the link that last spoke, not the uploader's"
-TestFuzzMissionProtocolTwoStations = pytest.mark.xfail(strict=False, reason=ROUTING_BUG)(
-    TwoStations.TestCase)
+TestFuzzMissionProtocolTwoStations = TwoStations.TestCase
 
 
 
@@ -311,7 +308,6 @@ def replay(previous: bool, *steps) -> None:
         state.teardown()
 
 
-@pytest.mark.xfail(strict=True, reason=ROUTING_BUG)
 def test_regression_a_timeout_re_request_goes_to_the_uploading_station_link():
     """Found by the machine: A uploads on its link, B's CLEAR_ALL is refused on B's link, then
     A's item times out: the re-request must go on A's link, not on the link that spoke last."""

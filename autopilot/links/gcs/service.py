@@ -99,7 +99,7 @@ class GcsService:
         self.sysid, self.compid = sysid, compid
         self.params_path = params_path
         self.mission = mission
-        self._mission_link: GcsLink | None = None
+        self._mission_links: dict[tuple[int, int], GcsLink] = {}   # the link each station's mission traffic came on
         self._boot: float | None = None
         self._next_heartbeat = 0.0
         self._last_gcs_heartbeat: float | None = None
@@ -141,9 +141,10 @@ class GcsService:
             return
         if kind in MISSION_MESSAGES:
             if self.mission is not None:
-                replies = self.mission.handle(msg, now, (msg.get_srcSystem(), msg.get_srcComponent()))
+                peer = (msg.get_srcSystem(), msg.get_srcComponent())
+                replies = self.mission.handle(msg, now, peer)
                 if replies:
-                    self._mission_link = link
+                    self._mission_links[peer] = link
                     self._send_all(link, replies)
             return
         if not self._for_us(msg):
@@ -222,12 +223,13 @@ class GcsService:
                 self._send_all(link, telemetry.build(stream, snap, self.config.geodetic))
         if self.mission is not None:
             out = self.mission.poll(now)
-            if out:
-                target = self._mission_link
-                if target is None:
-                    self.broadcast(out)
+            if out:        # re-requests and cancellations: to the uploading station, on its link
+                targets = {self._mission_links.get((m.target_system, m.target_component))
+                           for m in out if hasattr(m, "target_system")}
+                if len(targets) == 1 and None not in targets:
+                    self._send_all(targets.pop(), out)
                 else:
-                    self._send_all(target, out)
+                    self.broadcast(out)
 
     def _interval(self, link: GcsLink, stream: str) -> float | None:
         """Seconds between messages of `stream` on `link`, None when off."""
