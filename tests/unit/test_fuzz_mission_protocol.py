@@ -19,8 +19,9 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from hypothesis import currently_in_test_context, event
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
+from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
 from fuzzing import HANG_S, budget, messages, watchdog, wire
 from pymavlink.dialects.v20 import common as M
@@ -66,6 +67,8 @@ for _peer, _missions in POOL.items():
             assert isinstance(validate(_m[:_n], ENV, ORIGIN), Ok), (_peer, _n)
     assert not isinstance(validate(_missions[2], ENV, ORIGIN), Ok)
 assert not {i.key() for m in POOL[A] for i in m} & {i.key() for m in POOL[B] for i in m}, "a mix must show"
+#: the store's directory: in memory where there is one (its fsyncs cost nothing there)
+SCRATCH = "/dev/shm" if Path("/dev/shm").is_dir() else None
 PREVIOUS = Mission.of(_route([[20, 20, 4], [20, 80, 4]]))
 
 
@@ -100,6 +103,12 @@ def snapshot() -> Snapshot:
     return Snapshot(time_boot_ms=0, custom_mode=0, armed=False, critical=False)
 
 
+def note(what: str) -> None:
+    """A statistics event (--hypothesis-show-statistics), also when a case is replayed by hand."""
+    if currently_in_test_context():
+        event(what)
+
+
 def keys(mission) -> tuple[bytes, ...]:
     return tuple(item.key() for item in mission)
 
@@ -115,7 +124,7 @@ class TwoStations(RuleBasedStateMachine):
         super().__init__()
         self._watchdog = watchdog(HANG_S * 3)
         self._watchdog.__enter__()
-        self.dir = Path(tempfile.mkdtemp(prefix="fuzz-mission-"))
+        self.dir = Path(tempfile.mkdtemp(prefix="fuzz-mission-", dir=SCRATCH))
         self.store = MissionStore(self.dir / "mission.json")
         self.now = 0.0
         self.links = {A: Link(), B: Link()}
@@ -185,6 +194,7 @@ class TwoStations(RuleBasedStateMachine):
             return
         assert len(accepted) == 1, replies
         kind = msg.get_type()
+        note(f"ACCEPTED after {kind}")
         if kind == "MISSION_CLEAR_ALL" or (kind == "MISSION_COUNT" and msg.count == 0):
             assert now == (), "CLEAR_ALL / COUNT 0 accepted: no mission"
         else:
@@ -206,13 +216,22 @@ class TwoStations(RuleBasedStateMachine):
             self.plan[peer] = POOL[peer][which][:n]
         self._send(peer, M.MAVLink_mission_count_message(*to, n, mission_type), to)
 
+    @rule(peer=st.sampled_from(PEERS), which=st.integers(0, 2), n=st.integers(1, 5),
+          upto=st.just(10) | st.integers(0, 4))
+    def upload(self, peer, which, n, upto):
+        """MISSION_COUNT for 1..all items of one of its missions, then the items asked for, as a
+        ground station does; it stops after `upto` answers (the steps after it interleave)."""
+        n = 1 + (n - 1) % len(POOL[peer][which])
+        self.count(peer, which, n, M.MAV_MISSION_TYPE_MISSION, (1, 1))
+        for _ in range(upto):
+            self.answer(peer)
+
     def _item(self, peer, seq):
         if seq < len(self.plan[peer]):
             item = self.plan[peer][seq]
             self.sent[peer].setdefault(seq, set()).add(item.key())
             self._send(peer, item.to_message(1, 1))
 
-    @precondition(lambda self: any(self.requested[p] is not None for p in PEERS))
     @rule(peer=st.sampled_from(PEERS))
     def answer(self, peer):
         """The item the vehicle last asked this station for (the normal flow)."""
@@ -275,8 +294,15 @@ class TwoStations(RuleBasedStateMachine):
                     f"{m.get_type()} for {(m.target_system, m.target_component)} sent on the link of {p}"
                 if m.get_type() == "MISSION_ACK":
                     assert m.type == M.MAV_MISSION_OPERATION_CANCELLED, m
+                    note("upload cancelled by timeout")
                 elif m.get_type() == "MISSION_REQUEST_INT":
                     self.requested[p] = m.seq
+
+    @rule(polls=st.integers(2, 8))
+    def silence(self, polls):
+        """Neither station answers for a while: the retries run out and the upload is cancelled."""
+        for _ in range(polls):
+            self.tick(1.01)
 
     # -- always --------------------------------------------------------------------------------------
     @invariant()
