@@ -23,7 +23,7 @@ import os
 import signal
 from datetime import timedelta
 
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, currently_in_test_context, event, settings
 from hypothesis import strategies as st
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -46,6 +46,12 @@ settings.load_profile(PROFILE)
 def budget(ci: int, **kwargs) -> settings:
     """The settings of one fuzz test: `ci` cases in CI, FUZZ_EXAMPLES under the fuzz profile."""
     return settings(max_examples=ci if PROFILE == "ci" else FUZZ_EXAMPLES, **kwargs)
+
+
+def note(what: str) -> None:
+    """A statistics event (--hypothesis-show-statistics); nothing when a case is replayed by hand."""
+    if currently_in_test_context():
+        event(what)
 
 
 class Hang(Exception):

@@ -12,10 +12,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import event, example, given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
-from fuzzing import GCS, budget, floats32, guarded, integers_of, messages, packs, sources, targets, wire
+from fuzzing import GCS, budget, floats32, guarded, integers_of, messages, note, packs, sources, targets, wire
 from pymavlink.dialects.v20 import common as M
 
 from autopilot.config import load_autopilot_config
@@ -156,7 +156,7 @@ def test_fuzz_every_command_gets_one_valid_ack_on_its_link(c, answers):
         return
     assert len(acks) == 1, f"{len(acks)} COMMAND_ACKs for {msg}"
     ack = acks[0]
-    event(f"{M.enums['MAV_CMD'].get(msg.command).name if msg.command in M.enums['MAV_CMD'] else 'other'}: "
+    note(f"{M.enums['MAV_CMD'].get(msg.command).name if msg.command in M.enums['MAV_CMD'] else 'other'}: "
           f"{M.enums['MAV_RESULT'][ack.result].name}")
     assert ack.command == msg.command and ack.result in VALID_RESULTS, ack
     assert (ack.target_system, ack.target_component) == src
@@ -309,7 +309,7 @@ def test_fuzz_param_set_changes_exactly_the_value_accepted_and_nothing_when_refu
             assert after == before and [len(link.sent) for link in links] == sent_before
             continue
         refused = service.counters["params_rejected"] == rejected + 1
-        event("param set: refused" if refused else "param set: accepted")
+        note("param set: refused" if refused else "param set: accepted")
         if refused:
             assert after == before and len(applied) == n_applied, f"a refused {name}={msg.param_value} changed values"
         else:
@@ -543,9 +543,9 @@ def test_fuzz_supervisor_behind_the_service_never_flies_a_non_finite_reference(s
             service.handle(link, wire(M.MAVLink_command_long_message(1, 1, cmd, 0, *(p + [0.0] * (7 - len(p))))), t)
             acks = link.of("COMMAND_ACK")[before:]
             assert len(acks) == 1 and acks[0].command == cmd and acks[0].result in VALID_RESULTS, acks
-            event(f"{M.enums['MAV_CMD'][cmd].name}: {M.enums['MAV_RESULT'][acks[0].result].name}")
+            note(f"{M.enums['MAV_CMD'][cmd].name}: {M.enums['MAV_RESULT'][acks[0].result].name}")
         else:
             service.handle(link, wire(step[1]), t)
             assert sup.config is service.config, "an accepted PARAM_SET reaches the supervisor"
         assert_references_finite(sup, t)
-    event(f"final mode {sup.mode.name}")
+    note(f"final mode {sup.mode.name}")

@@ -19,11 +19,10 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from hypothesis import currently_in_test_context, event
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
-from fuzzing import HANG_S, budget, messages, watchdog, wire
+from fuzzing import HANG_S, budget, messages, note, watchdog, wire
 from pymavlink.dialects.v20 import common as M
 
 from autopilot.config import load_autopilot_config
@@ -101,12 +100,6 @@ class Vehicle:
 
 def snapshot() -> Snapshot:
     return Snapshot(time_boot_ms=0, custom_mode=0, armed=False, critical=False)
-
-
-def note(what: str) -> None:
-    """A statistics event (--hypothesis-show-statistics), also when a case is replayed by hand."""
-    if currently_in_test_context():
-        event(what)
 
 
 def keys(mission) -> tuple[bytes, ...]:

@@ -12,10 +12,10 @@ import math
 from unittest import mock
 
 import numpy as np
-from hypothesis import event, example, given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
-from fuzzing import budget, floats32, guarded, integers_of
+from fuzzing import budget, floats32, guarded, integers_of, note
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
@@ -203,7 +203,7 @@ def test_fuzz_odometry_any_field_values_decode_exactly_or_are_dropped_and_counte
         expected = "invalid"
     else:
         expected = "rx"
-    event(f"odometry: {expected}")
+    note(f"odometry: {expected}")
     counted = {k: v for k, v in end.stats.items() if k != "tx" and v}
     assert counted == {expected: 1}, f"expected one {expected!r}, counters {end.stats}"
     if expected != "rx":
@@ -239,7 +239,7 @@ def test_fuzz_hil_actuator_controls_decode_exactly_or_are_dropped_and_counted(f)
     frames = drain(end)
     c = np.array(f["controls"][:4], dtype=np.float32).astype(float)
     expected = "foreign" if f["src"][0] != VEHICLE_ID else "rx" if np.all(np.isfinite(c)) else "invalid"
-    event(f"hil: {expected}")
+    note(f"hil: {expected}")
     counted = {k: v for k, v in end.stats.items() if k != "tx" and v}
     assert counted == {expected: 1}, f"expected one {expected!r}, counters {end.stats}"
     if expected != "rx":
@@ -292,12 +292,12 @@ def test_fuzz_zenoh_payloads_decode_to_finite_frames_or_a_named_reason(payload):
         try:
             frame = decode(payload)
         except MalformedPayload as exc:
-            event(f"{decode.__name__}: {exc.reason}")
+            note(f"{decode.__name__}: {exc.reason}")
             assert exc.reason in REASONS, exc.reason
             if len(payload) != layout.size:
                 assert exc.reason == "malformed_size"
             continue
-        event(f"{decode.__name__}: decoded")
+        note(f"{decode.__name__}: decoded")
         assert len(payload) == layout.size and payload[version_at] == 1 and payload[flags_at] & ~1 == 0
         fields = layout.unpack(payload)
         if decode is decode_state:
@@ -428,7 +428,7 @@ def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, fra
     state = StateInput(period=period)
     for k, frame in enumerate(frames):
         verdict, kept = state.classify(frame)
-        event(f"state input: {verdict.value}")
+        note(f"state input: {verdict.value}")
         values = np.concatenate([frame.xi, frame.q, frame.V, frame.Omega])
         finite = bool(np.all(np.isfinite(values)))
         with np.errstate(over="ignore"):
