@@ -25,6 +25,7 @@ GLOBAL_FRAMES = (FILE_GLOBAL_FRAME, WIRE_GLOBAL_FRAME)
 LOCAL_FRAME = mavlink2.MAV_FRAME_LOCAL_NED
 NO_POSITION_FRAME = mavlink2.MAV_FRAME_MISSION
 INT32_MAX = 2**31 - 1
+UINT16_MAX, UINT8_MAX = 2**16 - 1, 2**8 - 1
 
 
 class MissionFileError(ValueError):
@@ -118,6 +119,9 @@ def checked(item: MissionItem, source: str, line: int | None, what: str) -> Miss
     def error(message: str) -> MissionFileError:
         return MissionFileError(source, line, f"{what}: {message}")
 
+    if not (0 <= item.command <= UINT16_MAX and 0 <= item.frame <= UINT8_MAX):
+        raise error(f"command {item.command} / frame {item.frame} do not fit MISSION_ITEM_INT "
+                    f"(command 0..{UINT16_MAX}, frame 0..{UINT8_MAX})")
     if any(math.isinf(v) for v in (item.param1, item.param2, item.param3, item.param4, item.z)):
         raise error("parameters must be finite or NaN")
     in_int32 = abs(item.x) <= INT32_MAX and abs(item.y) <= INT32_MAX

@@ -15,10 +15,10 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from hypothesis import event, example, given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
-from fuzzing import budget, guarded
+from fuzzing import budget, guarded, note
 from pymavlink.dialects.v20 import common as M
 
 from autopilot.mission.items import Mission, MissionItem
@@ -27,7 +27,6 @@ from auv_tools.missions import plan, toml, waypoints
 from auv_tools.missions.common import LOCAL_FRAME, NO_POSITION_FRAME, WIRE_GLOBAL_FRAME, numbered, speed_item
 
 FORMATS = {"plan": plan, "waypoints": waypoints, "toml": toml}
-BIG_COMMAND = "bug: a command beyond 65535 or a frame beyond 255 loads, then cannot be packed or compared (struct.error)"
 BIG_NUMBER = "bug: a number beyond float range raises OverflowError (.waypoints 1e305 degrees, an integer of 400 digits)"
 DEEP_JSON = "bug: a .plan nested 5000 deep or with a 5000-digit integer raises RecursionError / ValueError"
 TOML_ITEMS = "bug: a TOML [[items]] entry that is not a table raises TypeError/AttributeError"
@@ -43,12 +42,12 @@ def check_outcome(kind: str, text: str):
     try:
         mission = FORMATS[kind].loads(text, source)
     except mf.MissionFileError as exc:
-        event(f"{kind}: MissionFileError")
+        note(f"{kind}: MissionFileError")
         assert str(exc).startswith(f"{source}:") or str(exc).startswith(f"{source} "), str(exc)
         lines = max(1, len(text.splitlines()))
         assert exc.line is None or 1 <= exc.line <= lines, f"line {exc.line} of a {lines}-line file: {exc}"
         return None
-    event(f"{kind}: a mission")
+    note(f"{kind}: a mission")
     assert isinstance(mission, Mission) and len(mission) > 0
     mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
     for seq, item in enumerate(mission):
@@ -74,11 +73,17 @@ WORDS = ["QGC WPL 110", "\t", "\n", " ", "nan", "inf", "-inf", "1e400", "9" * 30
 texts = st.one_of(st.text(max_size=300), st.lists(st.sampled_from(WORDS), max_size=60).map("".join))
 
 
-@pytest.mark.xfail(strict=True, reason=f"{BIG_NUMBER}; {DEEP_JSON}")
+@pytest.mark.xfail(strict=True, reason=f"{BIG_NUMBER}; {DEEP_JSON}; {TOML_NAN}; {TOML_ITEMS}")
 @budget(ci=300)
 @given(kind=st.sampled_from(sorted(FORMATS)), text=texts)
 @example(kind="waypoints", text="QGC WPL 110\n0\t0\t3\t16\t0\t0\t0\t0\t1e305\t0\t5\t1\n")
+@example(kind="waypoints", text="QGC WPL 110\n0\t0\t2\t9999999999999999999999999\t0\t0\t0\t0\t0\t0\t0\t1\n")
+@example(kind="toml", text="[[items]]\ncommand = 70000\n")
+@example(kind="plan", text='{"fileType": "Plan", "mission": {"items": [{"type": "SimpleItem", "command": 16, '
+                           '"frame": 300, "params": [0, 0, 0, 0, 1, 2, 3]}]}}')
 @example(kind="plan", text='{"fileType": "Plan", "mission": {"items": [' + "[" * 5000 + "]" * 5000 + "]}}")
+@example(kind="toml", text='[[items]]\ncommand = "waypoint"\nnorth = nan\neast = 0\ndepth = 1\n')
+@example(kind="toml", text="items = [1, 2]\n")
 @guarded
 def test_fuzz_any_text_is_an_error_with_its_line_or_a_mission_that_round_trips(kind, text):
     """Arbitrary text in each format: MissionFileError (file:line) or a mission that round-trips."""
@@ -197,7 +202,6 @@ tokens = st.one_of(st.sampled_from(["nan", "inf", "-inf", "1e400", "1e305", "-1e
                    st.integers().map(str), st.floats().map(repr))
 
 
-@pytest.mark.xfail(strict=True, reason=f"{BIG_COMMAND}; {BIG_NUMBER}")
 @budget(ci=300)
 @given(mission=missions, data=st.data())
 @guarded
@@ -231,7 +235,6 @@ toml_keys = st.sampled_from(["north", "east", "lat", "lon", "depth", "speed", "r
                              "frame", "params", "x", "y", "z", "name", "bogus"])
 
 
-@pytest.mark.xfail(strict=True, reason=f"{BIG_COMMAND}; {TOML_NAN}; {TOML_ITEMS}")
 @budget(ci=300)
 @given(mission=missions, data=st.data())
 @guarded
