@@ -36,14 +36,23 @@ class MissionFileError(ValueError):
         super().__init__(f"{source}:{line}: {message}" if line else f"{source}: {message}")
 
 
+def as_float(value: int | float) -> float:
+    """A file's number as a float; an integer beyond the float range becomes ±inf, as a float
+    literal beyond it does, for the checks that refuse inf to name."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
+
 def make_item(command: int, frame: int, params=(0.0, 0.0, 0.0, 0.0), x: int = 0, y: int = 0, z: float = 0.0,
               autocontinue: int | bool = 1) -> MissionItem:
     """An item with seq 0 (`numbered` sets it). A float beyond float32 becomes ±inf, quietly:
     `checked` then rejects it with the file position."""
-    p1, p2, p3, p4 = (float(v) for v in params)
+    p1, p2, p3, p4 = (as_float(v) for v in params)
     with np.errstate(over="ignore"):
         return MissionItem(0, frame, command, autocontinue=int(bool(autocontinue)), param1=p1, param2=p2,
-                           param3=p3, param4=p4, x=x, y=y, z=float(z))
+                           param3=p3, param4=p4, x=x, y=y, z=as_float(z))
 
 
 def speed_item(speed: float, autocontinue: int | bool = 1) -> MissionItem:
@@ -110,6 +119,8 @@ def wire_xy(command: int, frame: int, p5: float, p6: float) -> tuple[int, int]:
     if math.isinf(p5) or math.isinf(p6):
         raise ValueError("the position must be finite")
     scale = LOCAL_SCALE if frame == LOCAL_FRAME else (LATLON_SCALE if scaled else 1.0)
+    if math.isinf(p5 * scale) or math.isinf(p6 * scale):
+        raise ValueError("the position is beyond any range (it overflows once scaled)")
     return round(p5 * scale), round(p6 * scale)
 
 

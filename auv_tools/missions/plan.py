@@ -16,8 +16,8 @@ from bisect import bisect_right
 from typing import Iterable
 
 from autopilot.mission.items import Mission, MissionItem, mavlink2
-from auv_tools.missions.common import (GLOBAL_FRAMES, MissionFileError, checked, file_frame, file_position,
-                                       make_item, numbered, short_f32, wire_xy)
+from auv_tools.missions.common import (GLOBAL_FRAMES, MissionFileError, as_float, checked, file_frame,
+                                       file_position, make_item, numbered, short_f32, wire_xy)
 
 FIRMWARE_GENERIC = mavlink2.MAV_AUTOPILOT_GENERIC
 VEHICLE_SUBMARINE = mavlink2.MAV_TYPE_SUBMARINE
@@ -50,7 +50,7 @@ def _number(value, source: str, line: int, what: str) -> float:
         return math.nan
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise MissionFileError(source, line, f"{what} must be a number, got {value!r}")
-    return float(value)
+    return as_float(value)
 
 
 def _item(raw, index: int, source: str, parent_line: int) -> MissionItem:

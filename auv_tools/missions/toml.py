@@ -16,7 +16,7 @@ from typing import Any, Iterable
 
 from autopilot.mission.items import LATLON_SCALE, LOCAL_SCALE, Mission, MissionItem, command_name, mavlink2
 from auv_tools.missions.common import (GLOBAL_FRAMES, INT32_MAX, LOCAL_FRAME, NO_POSITION_FRAME, WIRE_GLOBAL_FRAME,
-                                       MissionFileError, checked, item_differences, make_item, numbered,
+                                       MissionFileError, as_float, checked, item_differences, make_item, numbered,
                                        short_f32, speed_item)
 
 #: the named commands, in the order error messages list them.
@@ -52,7 +52,7 @@ class _Table:
             raise self.error(f"needs {key!r}")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(f"{key} must be a number, got {value!r}")
-        value = float(value)
+        value = as_float(value)
         if math.isinf(value) or (math.isnan(value) and (positive or nonneg)):
             raise self.error(f"{key} must be finite, got {value}")
         if positive and not value > 0:
