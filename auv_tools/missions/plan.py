@@ -94,6 +94,8 @@ def loads(text: str, source: str = "<plan>") -> Mission:
         root = _LineDecoder(text).decode(text)
     except json.JSONDecodeError as exc:
         raise MissionFileError(source, exc.lineno, f"invalid JSON: {exc.msg} (column {exc.colno})") from None
+    except (ValueError, RecursionError) as exc:      # an integer of more than 4300 digits, nesting too deep
+        raise MissionFileError(source, None, f"JSON beyond what a plan can hold: {str(exc).split(';')[0]}") from None
     if not isinstance(root, dict) or root.get("fileType") != "Plan":
         raise MissionFileError(source, getattr(root, "line", 1),
                                'not a QGroundControl plan: "fileType" must be "Plan"')
