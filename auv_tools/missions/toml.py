@@ -173,6 +173,8 @@ def loads(text: str, source: str = "<toml>") -> Mission:
     for index, raw in enumerate(data["items"]):
         line = lines[index] if index < len(lines) else None
         t = _Table(raw, source, line, index, defaults)
+        if not isinstance(raw, dict):
+            raise t.error(f"must be a table (an [[items]] entry), got {raw!r}")
         if "command" not in raw:
             raise t.error("needs a command")
         items.append(checked(_item(t), source, line, f"items[{index}]"))

@@ -27,7 +27,6 @@ from auv_tools.missions import plan, toml, waypoints
 from auv_tools.missions.common import LOCAL_FRAME, NO_POSITION_FRAME, WIRE_GLOBAL_FRAME, numbered, speed_item
 
 FORMATS = {"plan": plan, "waypoints": waypoints, "toml": toml}
-TOML_ITEMS = "bug: a TOML [[items]] entry that is not a table raises TypeError/AttributeError"
 TOML_NAN = "bug: TOML north/east = nan raises ValueError in round()"
 FRAME_6 = "bug: a non-position item in frame 6 comes back from .plan/.waypoints in frame 3"
 SOURCE = {kind: f"fuzz.{kind}" for kind in FORMATS}
@@ -71,7 +70,7 @@ WORDS = ["QGC WPL 110", "\t", "\n", " ", "nan", "inf", "-inf", "1e400", "9" * 30
 texts = st.one_of(st.text(max_size=300), st.lists(st.sampled_from(WORDS), max_size=60).map("".join))
 
 
-@pytest.mark.xfail(strict=True, reason=f"{TOML_NAN}; {TOML_ITEMS}")
+@pytest.mark.xfail(strict=True, reason=TOML_NAN)
 @budget(ci=300)
 @given(kind=st.sampled_from(sorted(FORMATS)), text=texts)
 @example(kind="waypoints", text="QGC WPL 110\n0\t0\t3\t16\t0\t0\t0\t0\t1e305\t0\t5\t1\n")
@@ -87,6 +86,7 @@ texts = st.one_of(st.text(max_size=300), st.lists(st.sampled_from(WORDS), max_si
 @example(kind="plan", text='{"fileType": "Plan", "mission": {"items": [' + "9" * 5000 + "]}}")
 @example(kind="toml", text='[[items]]\ncommand = "waypoint"\nnorth = nan\neast = 0\ndepth = 1\n')
 @example(kind="toml", text="items = [1, 2]\n")
+@example(kind="toml", text='items = [["command"]]\n')
 @guarded
 def test_fuzz_any_text_is_an_error_with_its_line_or_a_mission_that_round_trips(kind, text):
     """Arbitrary text in each format: MissionFileError (file:line) or a mission that round-trips."""
