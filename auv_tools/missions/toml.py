@@ -76,6 +76,8 @@ class _Table:
                 raise self.error(f"lat {lat} / lon {lon} out of range")
             return WIRE_GLOBAL_FRAME, round(lat * LATLON_SCALE), round(lon * LATLON_SCALE), -depth
         north, east = self.number("north"), self.number("east")
+        if math.isnan(north) or math.isnan(east):
+            raise self.error(f"north {north} / east {east} must be numbers, not NaN")
         if max(abs(north), abs(east)) * LOCAL_SCALE > INT32_MAX:
             raise self.error("local position beyond ±214 km")
         return LOCAL_FRAME, round(north * LOCAL_SCALE), round(east * LOCAL_SCALE), depth

@@ -27,7 +27,6 @@ from auv_tools.missions import plan, toml, waypoints
 from auv_tools.missions.common import LOCAL_FRAME, NO_POSITION_FRAME, WIRE_GLOBAL_FRAME, numbered, speed_item
 
 FORMATS = {"plan": plan, "waypoints": waypoints, "toml": toml}
-TOML_NAN = "bug: TOML north/east = nan raises ValueError in round()"
 FRAME_6 = "bug: a non-position item in frame 6 comes back from .plan/.waypoints in frame 3"
 SOURCE = {kind: f"fuzz.{kind}" for kind in FORMATS}
 
@@ -70,7 +69,6 @@ WORDS = ["QGC WPL 110", "\t", "\n", " ", "nan", "inf", "-inf", "1e400", "9" * 30
 texts = st.one_of(st.text(max_size=300), st.lists(st.sampled_from(WORDS), max_size=60).map("".join))
 
 
-@pytest.mark.xfail(strict=True, reason=TOML_NAN)
 @budget(ci=300)
 @given(kind=st.sampled_from(sorted(FORMATS)), text=texts)
 @example(kind="waypoints", text="QGC WPL 110\n0\t0\t3\t16\t0\t0\t0\t0\t1e305\t0\t5\t1\n")
