@@ -104,8 +104,9 @@ def file_position(item: MissionItem) -> tuple[float, float]:
 
 
 def file_frame(item: MissionItem) -> int:
-    """The frame a .plan/.waypoints file gives: QGC's relative-altitude frame for the INT one."""
-    return FILE_GLOBAL_FRAME if item.frame == WIRE_GLOBAL_FRAME else item.frame
+    """The frame a .plan/.waypoints file gives: QGC's relative-altitude frame for the INT one of a
+    position item (`checked` reads it back as the INT frame); any other item keeps its own."""
+    return FILE_GLOBAL_FRAME if item.frame == WIRE_GLOBAL_FRAME and item.has_position else item.frame
 
 
 def wire_xy(command: int, frame: int, p5: float, p6: float) -> tuple[int, int]:

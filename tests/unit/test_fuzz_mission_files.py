@@ -14,7 +14,6 @@ import math
 import tempfile
 from pathlib import Path
 
-import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
@@ -27,7 +26,6 @@ from auv_tools.missions import plan, toml, waypoints
 from auv_tools.missions.common import LOCAL_FRAME, NO_POSITION_FRAME, WIRE_GLOBAL_FRAME, numbered, speed_item
 
 FORMATS = {"plan": plan, "waypoints": waypoints, "toml": toml}
-FRAME_6 = "bug: a non-position item in frame 6 comes back from .plan/.waypoints in frame 3"
 SOURCE = {kind: f"fuzz.{kind}" for kind in FORMATS}
 
 
@@ -150,9 +148,10 @@ def mission_items(draw):
 missions = st.lists(mission_items(), min_size=1, max_size=6).map(numbered)
 
 
-@pytest.mark.xfail(strict=True, reason=FRAME_6)
 @budget(ci=150)
 @given(kind=st.sampled_from(sorted(FORMATS)), mission=missions)
+@example(kind="plan", mission=Mission.of([MissionItem(0, WIRE_GLOBAL_FRAME, M.MAV_CMD_DO_SET_SERVO, x=1, y=2)]))
+@example(kind="waypoints", mission=Mission.of([MissionItem(0, WIRE_GLOBAL_FRAME, M.MAV_CMD_DO_SET_SERVO)]))
 @guarded
 def test_fuzz_every_valid_mission_round_trips_through_every_format(kind, mission):
     """Any mission of supported items, written by our writer, reads back identical."""
