@@ -10,6 +10,7 @@ named (autopilot.config_io).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -119,6 +120,8 @@ def _model(v: Mapping[str, Any]) -> ControlModel:
     m, ma = f["mass"], f["added_mass"]
     if abs(ma[1] - ma[2]) > 1e-9:
         raise RuleError("model.added_mass", "must be axisymmetric (second and third entries equal)")
+    if not all(math.isfinite(m + float(a)) for a in ma):
+        raise RuleError("model.added_mass", f"plus model.mass ({m:g} kg) overflows: m + m_a must be finite")
     model = control_model(m=m, m1=m + ma[0], m2=m + ma[1], k_dl1=f["K_dl"][0], k_dl2=f["K_dl"][1],
                           k_dq1=f["K_dq"][0], k_dq2=f["K_dq"][1], beta_gb=f["beta_gb"],
                           J=f["inertia"], r_G=f["r_G"], g=f["g"])

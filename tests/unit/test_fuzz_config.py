@@ -186,7 +186,6 @@ AUTOPILOT_KEYS = [tuple(p.key.split(".")) for s in AUTOPILOT_SECTIONS for p in s
 KNOWN = set(PARAM) | set(SECTION)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: model.mass 1.7e308 with added_mass 1e308 (each finite) loads with m2 = inf")
 @budget(ci=300)
 @given(m=mutations(AUTOPILOT, AUTOPILOT_KEYS))
 @example(m=({**AUTOPILOT, "model": {**AUTOPILOT["model"], "mass": 1.7e308, "added_mass": [0.0, 1e308, 1e308]}},
