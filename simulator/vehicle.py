@@ -88,4 +88,9 @@ def load_vehicle(file: str | Path = DEFAULT_VEHICLE) -> VehicleParams:
     )
     for t in (env, body, added, damp, act, root):
         t.finish()
+    with np.errstate(over="ignore", invalid="ignore"):      # values each finite whose products overflow
+        for derived, table, key in (("F_b", body, "buoyancy_ratio"), ("beta_gb", env, "g"), ("M", added, "M_a"),
+                                    ("J", added, "J_a"), ("D", body, "r_G")):
+            if not np.all(np.isfinite(getattr(params, derived))):
+                raise table.error(key, f"with the other values gives a non-finite {derived} (too large)")
     return params

@@ -21,7 +21,6 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
@@ -264,7 +263,6 @@ def _known(paths) -> set[str]:
     return {".".join(p) for p in paths} | {".".join(p[:i]) for p in paths for i in range(1, len(p))}
 
 
-@pytest.mark.xfail(strict=True, reason="bug: g = 1e308 (each value finite) loads with F_b = ratio m g = inf")
 @budget(ci=200)
 @given(m=mutations(VEHICLE, VEHICLE_KEYS))
 @example(m=({**VEHICLE, "environment": {**VEHICLE["environment"], "g": 1e308}}, [("set", ("environment", "g"), 1e308)]))
