@@ -38,7 +38,9 @@ def check_outcome(kind: str, text: str):
     except mf.MissionFileError as exc:
         note(f"{kind}: MissionFileError")
         assert str(exc).startswith(f"{source}:") or str(exc).startswith(f"{source} "), str(exc)
-        lines = max(1, len(text.splitlines()))
+        # lines as "\n" counts them or as str.splitlines does (which also splits at \r, \x1c, ...); an
+        # error at the very end is on the line after the last newline
+        lines = max(text.count("\n"), len(text.splitlines())) + 1
         assert exc.line is None or 1 <= exc.line <= lines, f"line {exc.line} of a {lines}-line file: {exc}"
         return None
     note(f"{kind}: a mission")
@@ -82,6 +84,8 @@ texts = st.one_of(st.text(max_size=300), st.lists(st.sampled_from(WORDS), max_si
 @example(kind="plan", text='{"fileType": "Plan", "mission": {"items": [' + "9" * 5000 + "]}}")
 @example(kind="toml", text='[[items]]\ncommand = "waypoint"\nnorth = nan\neast = 0\ndepth = 1\n')
 @example(kind="toml", text="items = [1, 2]\n")
+@example(kind="waypoints", text="QGC WPL 110\r1\r2\r")
+@example(kind="plan", text="\n")
 @example(kind="toml", text='items = [["command"]]\n')
 @guarded
 def test_fuzz_any_text_is_an_error_with_its_line_or_a_mission_that_round_trips(kind, text):
