@@ -70,7 +70,8 @@ class StateInput:
         if not np.all(np.isfinite(values)):
             self.counters.invalid += 1
             return Verdict.INVALID, None
-        qn = math.sqrt(float(q @ q))
+        with np.errstate(over="ignore"):        # |q| of 1e308 is inf: invalid, no warning
+            qn = math.sqrt(float(q @ q))
         if abs(qn - 1.0) > QUAT_TOLERANCE:
             self.counters.invalid += 1
             return Verdict.INVALID, None

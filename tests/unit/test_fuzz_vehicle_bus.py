@@ -23,8 +23,8 @@ from autopilot.frames import ActuatorFrame, StateFrame
 from autopilot.links import mavlink as mavlink_link
 from autopilot.links import zenoh_link
 from autopilot.links.mavlink import ESTIMATOR_TYPE_SIM_LOCKSTEP, STAT_KEYS, MavlinkTransport
-from autopilot.links.zenoh_link import (ACTUATOR_STRUCT, STATE_STRUCT, MalformedPayload, ZenohTransport,
-                                        decode_actuators, decode_state)
+from autopilot.links.zenoh_link import (ACTUATOR_STRUCT, CRC_STRUCT, STATE_STRUCT, VERSION, MalformedPayload,
+                                        ZenohTransport, decode_actuators, decode_state, seal)
 from autopilot.vehicle.state_input import QUAT_TOLERANCE, StateInput, Verdict
 
 VEHICLE_ID = 1
@@ -252,14 +252,18 @@ def test_fuzz_hil_actuator_controls_decode_exactly_or_are_dropped_and_counted(f)
 
 
 # -- Zenoh payloads ------------------------------------------------------------------------------------
-REASONS = ("malformed_size", "malformed_version", "malformed_flags", "malformed_nonfinite")
+REASONS = ("malformed_size", "malformed_crc", "malformed_version", "malformed_flags", "malformed_nonfinite")
 doubles = st.one_of(st.sampled_from([math.nan, math.inf, -math.inf, 0.0, 1.0, 1e308, -1e308, 5e-324]), st.floats())
+STATE_SIZE, ACTUATOR_SIZE = STATE_STRUCT.size + CRC_STRUCT.size, ACTUATOR_STRUCT.size + CRC_STRUCT.size
+
 
 @st.composite
 def zenoh_layout(draw, layout):
-    """A payload of `layout` with plausible fields, any subset of them replaced by arbitrary values."""
+    """A payload of `layout` (version 2) with plausible fields, any subset of them replaced by
+    arbitrary values; sealed by its CRC-32, or (sometimes) with the CRC of other bytes or bits
+    flipped after sealing."""
     n = 13 if layout is STATE_STRUCT else 4
-    header = [1, 0, 0, 0] if layout is STATE_STRUCT else [1, 1, 0]       # version, (epoch,) flags, time
+    header = [VERSION, 0, 0, 0] if layout is STATE_STRUCT else [VERSION, 1, 0]   # version, (epoch,) flags, time
     header[-1] = draw(integers_of("int64_t"))
     floats = draw(st.lists(st.floats(-1e4, 1e4), min_size=n, max_size=n))
     for i in draw(st.lists(st.integers(0, len(header) + n - 1), unique=True, max_size=3)):
@@ -267,13 +271,26 @@ def zenoh_layout(draw, layout):
             header[i] = draw(integers_of("int64_t" if i == len(header) - 1 else "uint8_t"))
         else:
             floats[i - len(header)] = draw(doubles)
-    return layout.pack(*header, *floats)
+    body = layout.pack(*header, *floats)
+    seal_as = draw(st.sampled_from(["sealed", "sealed", "sealed", "crc", "flipped"]))
+    if seal_as == "crc":
+        return body + CRC_STRUCT.pack(draw(integers_of("uint32_t")))
+    payload = seal(body)
+    if seal_as == "flipped":
+        payload = _mutate(payload, draw(st.lists(st.integers(0, 8 * len(payload) - 1), min_size=1, max_size=3)),
+                          None)
+    return payload
 
+
+#: a sealed payload of arbitrary bytes: it passes the CRC, so the checks behind it are reached
+sealed_noise = st.one_of(st.binary(min_size=STATE_STRUCT.size, max_size=STATE_STRUCT.size),
+                         st.binary(min_size=ACTUATOR_STRUCT.size, max_size=ACTUATOR_STRUCT.size)).map(seal)
 
 zenoh_payloads = st.one_of(
     st.binary(max_size=200),
-    st.binary(min_size=STATE_STRUCT.size, max_size=STATE_STRUCT.size),
-    st.binary(min_size=ACTUATOR_STRUCT.size, max_size=ACTUATOR_STRUCT.size),
+    st.binary(min_size=STATE_SIZE, max_size=STATE_SIZE),
+    st.binary(min_size=ACTUATOR_SIZE, max_size=ACTUATOR_SIZE),
+    sealed_noise,
     zenoh_layout(STATE_STRUCT),
     zenoh_layout(ACTUATOR_STRUCT),
 )
@@ -281,25 +298,33 @@ zenoh_payloads = st.one_of(
 
 @budget(ci=400)
 @given(payload=zenoh_payloads)
-@example(payload=STATE_STRUCT.pack(1, 0, 0, -1, *([0.0] * 13)))
+@example(payload=seal(STATE_STRUCT.pack(VERSION, 0, 0, -1, *([0.0] * 13))))
+@example(payload=STATE_STRUCT.pack(1, 0, 0, 0, *([0.0] * 13)))       # version 1 (no CRC): a size error
 @guarded
 def test_fuzz_zenoh_payloads_decode_to_finite_frames_or_a_named_reason(payload):
     """Any payload: decode_state/decode_actuators either return a frame whose every float is
-    finite, matching the layout of docs/zenoh-link.md, or raise MalformedPayload naming a
-    counter; never another exception."""
+    finite, matching the layout of docs/zenoh-link.md (version 2, CRC-32 of the bytes before
+    it), or raise MalformedPayload naming a counter, checked in the order size, CRC, version,
+    flags, values; never another exception."""
     for decode, layout, version_at, flags_at in ((decode_state, STATE_STRUCT, 0, 2),
                                                  (decode_actuators, ACTUATOR_STRUCT, 0, 1)):
+        size = layout.size + CRC_STRUCT.size
+        crc_ok = len(payload) == size and seal(payload[:layout.size]) == payload
         try:
             frame = decode(payload)
         except MalformedPayload as exc:
             note(f"{decode.__name__}: {exc.reason}")
             assert exc.reason in REASONS, exc.reason
-            if len(payload) != layout.size:
+            if len(payload) != size:
                 assert exc.reason == "malformed_size"
+            elif not crc_ok:
+                assert exc.reason == "malformed_crc"
+            elif payload[version_at] != VERSION:
+                assert exc.reason == "malformed_version"
             continue
         note(f"{decode.__name__}: decoded")
-        assert len(payload) == layout.size and payload[version_at] == 1 and payload[flags_at] & ~1 == 0
-        fields = layout.unpack(payload)
+        assert crc_ok and payload[version_at] == VERSION and payload[flags_at] & ~1 == 0
+        fields = layout.unpack(payload[:layout.size])
         if decode is decode_state:
             assert np.all(np.isfinite(np.concatenate([frame.xi, frame.q, frame.V, frame.Omega])))
             assert (frame.epoch, frame.time_usec, frame.lockstep) == (fields[1], fields[3], bool(fields[2] & 1))
@@ -418,27 +443,44 @@ def state_frames(draw):
                       np.array(f["Omega"]), draw(st.booleans()))
 
 
+#: wall clocks of arrival: none (a replay), or monotonic times with steps from 0 to minutes
+walls = st.one_of(st.none(), st.lists(st.sampled_from([0.0, 1e-3, 0.01, 0.5, 2.0, 100.0]) | st.floats(0, 1e3),
+                                      min_size=30, max_size=30).map(lambda steps: list(np.cumsum(steps))))
+
+
 @budget(ci=300)
-@given(period=st.sampled_from([0.01, 0.1, 1e-4]), frames=st.lists(state_frames(), max_size=30))
+@given(period=st.sampled_from([0.01, 0.1, 1e-4]), frames=st.lists(state_frames(), max_size=30), wall=walls)
 @guarded
-def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, frames):
-    """Any sequence of frames (NaN, inf, huge, any time stamps and epochs): classify never
-    raises, a non-finite or non-unit frame is INVALID and dropped, what is kept is sane, and
-    every frame lands in exactly one counter."""
+def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, frames, wall):
+    """Any sequence of frames (NaN, inf, huge, any time stamps and epochs, lockstep or not,
+    arriving at any wall times): classify never raises, a non-finite or non-unit frame is
+    INVALID and dropped, one stamped later than the vehicle can have run is FUTURE and dropped,
+    what is kept is sane, and every frame lands in exactly one counter."""
     state = StateInput(period=period)
+    last_kept, last_wall = None, None
     for k, frame in enumerate(frames):
-        verdict, kept = state.classify(frame)
+        now = None if wall is None else float(wall[k])
+        verdict, kept = state.classify(frame, now)
         note(f"state input: {verdict.value}")
         values = np.concatenate([frame.xi, frame.q, frame.V, frame.Omega])
         finite = bool(np.all(np.isfinite(values)))
         with np.errstate(over="ignore"):
             unit = finite and abs(math.sqrt(float(np.dot(frame.q, frame.q))) - 1.0) <= QUAT_TOLERANCE
         assert (verdict is Verdict.INVALID) == (not unit), (verdict, frame)
-        assert (kept is None) == (verdict in (Verdict.INVALID, Verdict.OUT_OF_ORDER)), verdict
+        assert (kept is None) == (verdict in (Verdict.INVALID, Verdict.OUT_OF_ORDER, Verdict.FUTURE)), verdict
+        if verdict is Verdict.ACCEPTED and last_kept is not None:
+            # same epoch, not a restart: never further ahead than the vehicle can have run
+            ahead = (frame.time_usec - last_kept.time_usec) * 1e-6
+            if frame.lockstep:
+                assert ahead <= state.restart_jump, (ahead, frame)
+            elif now is not None and last_wall is not None:
+                assert ahead <= now - last_wall + state.restart_jump, (ahead, now - last_wall)
+        if kept is not None and verdict is not Verdict.DUPLICATE:
+            last_kept, last_wall = kept, now
         if kept is not None:
             assert_sane_state(kept, mavlink=False)
         c = state.counters
-        assert c.accepted + c.duplicate + c.out_of_order + c.invalid == k + 1, c
+        assert c.accepted + c.duplicate + c.out_of_order + c.future + c.invalid == k + 1, c
         assert c.lost >= 0 and c.epochs <= c.accepted
 
 
@@ -459,6 +501,6 @@ def test_fuzz_decoded_odometry_then_state_input_keeps_only_sane_frames(fields):
             verdict, kept = state.classify(frame)
             if kept is not None:
                 assert_sane_state(kept)
-    assert state.counters.accepted + state.counters.duplicate + state.counters.out_of_order \
-        + state.counters.invalid == end.stats["rx"]
+    c = state.counters
+    assert c.accepted + c.duplicate + c.out_of_order + c.future + c.invalid == end.stats["rx"], (c, end.stats)
 
