@@ -1,6 +1,7 @@
 """Fuzzing the configuration files: the autopilot's TOML (through the declarations of
 autopilot/config/schema.py and the cross-field rules), its profile files, and the simulator's
-vehicle and scenario files.
+vehicle and scenario files, the trajectory missions (config/missions/, `auv-autopilot
+--mission`), and the fault injector's option (`--faults SPEC`).
 
 Each case starts from the shipped file and changes one to three things: a declared key set to
 any value (wrong type, NaN, ±inf, huge, out of range, a list, a table), an unknown key added, a
@@ -12,15 +13,18 @@ every number is finite. Never another exception."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import re
 import shutil
 import tempfile
+import threading
 import tomllib
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
@@ -30,6 +34,8 @@ from autopilot.config import DEFAULT_AUTOPILOT, ConfigError, load_autopilot_conf
 from autopilot.config.profiles import PROFILE_DIR, load_profiles
 from autopilot.config.schema import AUTOPILOT_SECTIONS, PARAM, SECTION
 from autopilot.config_io import _key_line
+from autopilot.links.faults import FaultSpec
+from autopilot.mission.trajectory_file import load_trajectory_mission
 from simulator.scenario import DEFAULT_SCENARIO, load_scenario
 from simulator.vehicle import DEFAULT_VEHICLE, load_vehicle
 
@@ -319,5 +325,91 @@ def test_fuzz_scenario_file_is_a_named_error_or_a_finite_scenario(m):
 
 def test_the_writer_writes_what_tomllib_reads():
     """The fuzzer's own TOML writer round-trips the shipped files (else the cases would be noise)."""
-    for base in (AUTOPILOT, VEHICLE, SCENARIO, *PROFILE_FILES.values()):
+    for base in (AUTOPILOT, VEHICLE, SCENARIO, TRAJECTORY, *PROFILE_FILES.values()):
         assert tomllib.loads(toml_text(base)) == base
+
+
+# -- trajectory missions (config/missions/*.toml, auv-autopilot --mission) ---------------------------
+TRAJECTORY_FILE = Path(DEFAULT_AUTOPILOT).parent / "missions" / "paper_circle.toml"
+TRAJECTORY = tomllib.loads(TRAJECTORY_FILE.read_text(encoding="utf-8"))
+TRAJECTORY_KEYS = leaves(TRAJECTORY)
+#: reference times the controller can ask for: the start, a tick, a lap, a long mission, any
+SAMPLE_TIMES = (0.0, 0.01, 1.0, 125.66, 3600.0, 1e6)
+
+
+@pytest.mark.xfail(strict=True, reason="bug: a circle of radius 1e-308 m at 1 m/s loads; its jerk v^3/r^2 is inf, "
+                                       "the reference NaN")
+@budget(ci=200)
+@given(m=mutations(TRAJECTORY, TRAJECTORY_KEYS), t=st.floats(-1e6, 1e6))
+@example(m=({"mission": {**TRAJECTORY["mission"], "radius": 1e-308}}, [("set", ("mission", "radius"), 1e-308)]),
+         t=0.0)
+@guarded
+def test_fuzz_trajectory_mission_is_a_named_error_or_a_finite_reference(m, t):
+    """A trajectory mission file (auv-autopilot --mission) with any key set to anything: a
+    ConfigError naming file, key and line, or a mission whose reference — position and its
+    three derivatives, the speed bounds — is finite at every time the controller can ask."""
+    doc, changes = m
+    tmp = scratch()
+    try:
+        file = tmp / "mission.toml"
+        text = toml_text(doc)
+        file.write_text(text, encoding="utf-8")
+        try:
+            mission = load_trajectory_mission(file)
+        except ConfigError as exc:
+            note("trajectory mission: ConfigError")
+            check_error(exc, file, text, _known(TRAJECTORY_KEYS), changes)
+            return
+        note("trajectory mission: loads")
+        ref = mission.reference
+        all_finite([ref.max_speed, ref.min_speed], "reference speeds")
+        for when in (*SAMPLE_TIMES, t):
+            all_finite(ref.sample(when), f"reference at t = {when:g}")
+    finally:
+        shutil.rmtree(tmp)
+
+
+# -- the fault injector's option (--faults SPEC on auv-sim run and auv-autopilot) ------------------------
+FAULT_NAMES = [f.name for f in dataclasses.fields(FaultSpec)]
+fault_values = st.one_of(
+    st.sampled_from(["0", "1", "0.5", "-0", "nan", "inf", "-inf", "1e308", "1e400", "7", "-7", "0x10", "1_000",
+                     "123456789", "0.123456789", "9" * 30, "9" * 5000, "", " ", "+1", "1e-320", "٣"]),
+    st.floats().map(repr), st.integers().map(str), st.text(max_size=6))
+fault_parts = st.one_of(
+    st.tuples(st.sampled_from(FAULT_NAMES), fault_values).map(lambda kv: f"{kv[0]}={kv[1]}"),
+    st.text(max_size=10))
+fault_texts = st.one_of(
+    st.lists(fault_parts, max_size=8).map(",".join),
+    st.text(max_size=40),
+    st.builds(FaultSpec, loss=st.floats(0, 1), duplicate=st.floats(0, 1), reorder=st.floats(0, 1),
+              delay_ms=st.floats(0, 1e4), jitter_ms=st.floats(0, 1e4), corrupt=st.floats(0, 1),
+              seed=st.integers(-2 ** 70, 2 ** 70)).map(
+        lambda s: ",".join(f"{f}={getattr(s, f)!r}" for f in FAULT_NAMES)))
+
+
+@pytest.mark.xfail(strict=True, reason="bugs: delay_ms=inf is accepted (the timer thread cannot wait that long); "
+                                       "a spec prints with :g, so seed=123456789 prints as 1.23457e+08 and "
+                                       "a seed of 400 digits raises OverflowError at start")
+@budget(ci=300)
+@given(text=fault_texts)
+@example(text="delay_ms=inf,jitter_ms=0")
+@example(text="seed=123456789")
+@example(text="seed=" + "9" * 400)
+@guarded
+def test_fuzz_fault_spec_is_a_named_error_or_a_spec_that_reads_back(text):
+    """Any --faults text: a ValueError naming the part that is wrong (argparse's message), or
+    a spec of probabilities in [0, 1] and a finite delay the timer thread can wait for, that
+    prints (the autopilot logs it at start) as a spec that reads back identical."""
+    try:
+        spec = FaultSpec.parse(text)
+    except ValueError as exc:
+        note("fault spec: ValueError")
+        assert str(exc).startswith("fault "), exc
+        return
+    note("fault spec: " + ("active" if spec.active else "inactive"))
+    for key in ("loss", "duplicate", "reorder", "corrupt"):
+        assert 0.0 <= getattr(spec, key) <= 1.0, spec
+    assert 0.0 <= spec.jitter_ms <= spec.delay_ms and math.isfinite(spec.delay_ms), spec
+    assert (spec.delay_ms + spec.jitter_ms) * 1e-3 < threading.TIMEOUT_MAX, spec
+    assert isinstance(spec.seed, int)
+    assert FaultSpec.parse(str(spec)) == spec, f"{text!r} -> {spec} prints as {str(spec)!r}"
