@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from autopilot.config_io import Table
 from autopilot.control.reference import CircleReference, Reference
 
@@ -22,9 +24,17 @@ def load_trajectory_mission(file: str | Path) -> TrajectoryMission:
     root = Table.load(file)
     m = root.table("mission")
     m.string("kind", choices=("circle",))  # the only trajectory kind so far; missions add more
+    radius, speed = m.number("radius", positive=True), m.number("speed", positive=True)
+    origin = m.vector("start", default=[0.0, 0.0, 0.0])
+    # |ξ_r − start| ≤ 2r, |v_r| = v, |v̇_r| = v ω, |v̈_r| = v ω² (ω = v / r); the heading's rotation
+    # mixes two components, so 3× each must still be a float
+    rate = speed / radius
+    if not all(math.isfinite(3.0 * x) for x in (radius, speed, speed * rate, speed * rate * rate)) or \
+            not math.isfinite(float(np.max(np.abs(origin))) + 3.0 * radius):
+        raise m.error("radius", f"= {radius:g} m at {speed:g} m/s from start {[float(x) for x in origin]}: the "
+                                "circle's extent, speed, acceleration or jerk is beyond the float range")
     reference = CircleReference(
-        radius=m.number("radius", positive=True), speed=m.number("speed", positive=True),
-        origin=m.vector("start", default=[0.0, 0.0, 0.0]),
+        radius=radius, speed=speed, origin=origin,
         turn=-1 if m.string("turn", "port", choices=("port", "starboard")) == "port" else 1,
         heading=math.radians(m.number("heading_deg", 0.0)))
     origin = m.string("time_origin", "vehicle", choices=("vehicle", "arm"))

@@ -337,12 +337,12 @@ TRAJECTORY_KEYS = leaves(TRAJECTORY)
 SAMPLE_TIMES = (0.0, 0.01, 1.0, 125.66, 3600.0, 1e6)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: a circle of radius 1e-308 m at 1 m/s loads; its jerk v^3/r^2 is inf, "
-                                       "the reference NaN")
 @budget(ci=200)
 @given(m=mutations(TRAJECTORY, TRAJECTORY_KEYS), t=st.floats(-1e6, 1e6))
 @example(m=({"mission": {**TRAJECTORY["mission"], "radius": 1e-308}}, [("set", ("mission", "radius"), 1e-308)]),
          t=0.0)
+@example(m=({"mission": {**TRAJECTORY["mission"], "radius": 1e308, "speed": 1e308}},
+            [("set", ("mission", "radius"), 1e308), ("set", ("mission", "speed"), 1e308)]), t=math.pi)
 @guarded
 def test_fuzz_trajectory_mission_is_a_named_error_or_a_finite_reference(m, t):
     """A trajectory mission file (auv-autopilot --mission) with any key set to anything: a
