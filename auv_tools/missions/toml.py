@@ -99,7 +99,7 @@ def _item(t: _Table) -> MissionItem:
     command = t.data.get("command")
     if isinstance(command, int) and not isinstance(command, bool):
         return _raw_item(t, command)
-    if command not in ITEM_KEYS:
+    if not isinstance(command, str) or command not in ITEM_KEYS:       # a list or table is not a name either
         raise t.error(f"command must be one of {', '.join(ITEM_KEYS)} (or a MAV_CMD number), got {command!r}")
     unknown = set(t.data) - ITEM_KEYS[command] - {"command"}
     if unknown:

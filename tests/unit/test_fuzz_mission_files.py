@@ -87,6 +87,8 @@ texts = st.one_of(st.text(max_size=300), st.lists(st.sampled_from(WORDS), max_si
 @example(kind="waypoints", text="QGC WPL 110\r1\r2\r")
 @example(kind="plan", text="\n")
 @example(kind="toml", text='items = [["command"]]\n')
+@example(kind="toml", text="[[items]]\ncommand = [[1]]\nnorth = 0\neast = 0\ndepth = 1\n")
+@example(kind="toml", text="[[items]]\ncommand = {a = 1}\n")
 @guarded
 def test_fuzz_any_text_is_an_error_with_its_line_or_a_mission_that_round_trips(kind, text):
     """Arbitrary text in each format: MissionFileError (file:line) or a mission that round-trips."""
