@@ -25,6 +25,7 @@ from dataclasses import dataclass, fields
 from typing import Callable
 
 REORDER_HOLD_S = 0.2        # a payload held back for reordering goes out at most this late
+MAX_DELAY_MS = 3_600_000.0  # an hour: beyond any link worth simulating, well within what a timer can wait
 
 
 @dataclass(frozen=True)
@@ -60,9 +61,9 @@ class FaultSpec:
         for key in ("loss", "duplicate", "reorder", "corrupt"):
             if not 0.0 <= getattr(spec, key) <= 1.0:
                 raise ValueError(f"fault {key}={getattr(spec, key):g}: a probability must be in [0, 1]")
-        if not spec.delay_ms >= 0.0 or not 0.0 <= spec.jitter_ms <= spec.delay_ms:
+        if not 0.0 <= spec.delay_ms <= MAX_DELAY_MS or not 0.0 <= spec.jitter_ms <= spec.delay_ms:
             raise ValueError(f"fault delay_ms={spec.delay_ms:g}, jitter_ms={spec.jitter_ms:g}: "
-                             "need delay_ms >= 0 and 0 <= jitter_ms <= delay_ms")
+                             f"need 0 <= delay_ms <= {MAX_DELAY_MS:g} and 0 <= jitter_ms <= delay_ms")
         return spec
 
     @property
@@ -70,7 +71,15 @@ class FaultSpec:
         return any(getattr(self, k) > 0 for k in ("loss", "duplicate", "reorder", "delay_ms", "corrupt"))
 
     def __str__(self) -> str:
-        return ",".join(f"{f.name}={getattr(self, f.name):g}" for f in fields(self) if getattr(self, f.name))
+        """The spec as `parse` reads it back identically (the seed in full, each float exactly)."""
+        return ",".join(f"{f.name}={_exact(getattr(self, f.name))}" for f in fields(self) if getattr(self, f.name))
+
+
+def _exact(value: float | int) -> str:
+    if isinstance(value, int):
+        return str(value)
+    short = f"{value:g}"
+    return short if float(short) == value else repr(value)
 
 
 def fault_spec(text: str) -> FaultSpec:

@@ -24,7 +24,6 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
@@ -387,14 +386,12 @@ fault_texts = st.one_of(
         lambda s: ",".join(f"{f}={getattr(s, f)!r}" for f in FAULT_NAMES)))
 
 
-@pytest.mark.xfail(strict=True, reason="bugs: delay_ms=inf is accepted (the timer thread cannot wait that long); "
-                                       "a spec prints with :g, so seed=123456789 prints as 1.23457e+08 and "
-                                       "a seed of 400 digits raises OverflowError at start")
 @budget(ci=300)
 @given(text=fault_texts)
 @example(text="delay_ms=inf,jitter_ms=0")
 @example(text="seed=123456789")
 @example(text="seed=" + "9" * 400)
+@example(text="corrupt=0.5234375,seed=1000000")
 @guarded
 def test_fuzz_fault_spec_is_a_named_error_or_a_spec_that_reads_back(text):
     """Any --faults text: a ValueError naming the part that is wrong (argparse's message), or
