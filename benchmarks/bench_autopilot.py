@@ -91,16 +91,16 @@ def main(argv=None) -> int:
                     results[transport].append(r)
                     print(f"# {transport} #{i}: x{r['ratio']:.1f} (loop {r['loop_wall']:.1f} s wall), "
                           f"whole flight {r['flight_wall']:.1f} s", file=sys.stderr, flush=True)
-            print(f"\n| link | flights | simulated s / wall s, median (min–max) | loop wall s, median | "
-                  f"whole flight wall s, median (start-up included) |\n|---|---|---|---|---|")
+            print("\n| link | flights | simulated s / wall s, median (min–max) | loop wall s, median | "
+                  "whole flight wall s, median (start-up included) |\n|---|---|---|---|---|")
             for transport, rs in results.items():
                 ratios = [r["ratio"] for r in rs]
                 print(f"| {transport} | {len(rs)} × {args.duration:g} s | {statistics.median(ratios):.1f} "
                       f"({min(ratios):.1f}–{max(ratios):.1f}) | {statistics.median(r['loop_wall'] for r in rs):.1f} | "
                       f"{statistics.median(r['flight_wall'] for r in rs):.1f} |")
         if not args.skip_realtime:
-            print(f"\n| inner loop | ticks | lateness p50 / p99 / max µs | missed | overruns | "
-                  f"status rate, median | failsafes seen |\n|---|---|---|---|---|---|---|")
+            print("\n| inner loop | ticks | lateness p50 / p99 / max µs | missed | overruns | "
+                  "status rate, median | failsafes seen |\n|---|---|---|---|---|---|---|")
             for hz in (100.0, 400.0):
                 r = real_time_once(hz, args.rt_duration, out)
                 print(f"| {hz:g} Hz | {r['ticks']} | {r['p50']:.0f} / {r['p99']:.0f} / {r['max']:.0f} | "

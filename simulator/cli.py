@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "serial device); zenoh: endpoint such as tcp/127.0.0.1:7447")
     run.add_argument("--transport", choices=("mavlink", "zenoh"), default="mavlink")
     run.add_argument("--faults", type=fault_spec, default=None, metavar="SPEC", help=FAULTS_HELP)
+    run.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                     help="zenoh: Zenoh's own configuration file (JSON5) for authentication (user/password, TLS) "
+                          "under our session; see docs/zenoh-link.md, \"Authentication\"")
     run.add_argument("--lockstep", action="store_true", help="advance only when the answer to the last state arrives")
     run.add_argument("--speed", type=speed_factor, default=None, metavar="FACTOR|max",
                      help="simulated seconds per wall second (default: max with --lockstep, 1 otherwise)")
@@ -166,11 +169,14 @@ def _open(args):
     from autopilot.links.factory import open_transport
 
     try:
-        return open_transport(args.transport, args.link, "vehicle", vehicle_id=args.vehicle_id, faults=args.faults)
+        return open_transport(args.transport, args.link, "vehicle", vehicle_id=args.vehicle_id, faults=args.faults,
+                              zenoh_config=args.zenoh_config)
     except ImportError as exc:
         print(f"auv-sim run: the {args.transport} transport is not available ({exc})", file=sys.stderr)
     except OSError as exc:
         print(f"auv-sim run: cannot open {args.link}: {exc.strerror or exc}", file=sys.stderr)
+    except ValueError as exc:                   # a configuration that cannot be used, named
+        print(f"auv-sim run: {exc}", file=sys.stderr)
     except Exception as exc:  # noqa: BLE001 - a transport's own error types (e.g. zenoh's) end here
         print(f"auv-sim run: cannot open {args.link}: {exc}", file=sys.stderr)
     return None

@@ -8,6 +8,8 @@ share a file:
     $XDG_STATE_HOME/auv-autopilot/vehicle-<sysid>/    (~/.local/state/... when unset)
         params.json     PARAM_SET values that differ from the configuration
         mission.json    the mission accepted over MAVLink
+        signing.key     the MAVLink signing key set by SETUP_SIGNING (mode 0600)
+        signing.json    the last signing timestamp, so it never goes backwards
 
 `auv-autopilot --state-dir DIR` chooses another directory; `--params FILE` and
 `--mission-store FILE` name one file explicitly (docs/autopilot.md, "State directory").
@@ -23,6 +25,8 @@ from typing import Mapping
 APP_NAME = "auv-autopilot"
 PARAMS_FILE = "params.json"
 MISSION_FILE = "mission.json"
+SIGNING_KEY_FILE = "signing.key"
+SIGNING_TIMESTAMP_FILE = "signing.json"
 
 
 def xdg_state_home(environ: Mapping[str, str] = os.environ) -> Path:
@@ -47,6 +51,14 @@ class StateFiles:
     directory: Path           # the state directory (created at start when a file lives in it)
     params: Path              # saved parameters
     mission: Path             # stored mission
+
+    @property
+    def signing_key(self) -> Path:
+        return self.directory / SIGNING_KEY_FILE
+
+    @property
+    def signing_timestamp(self) -> Path:
+        return self.directory / SIGNING_TIMESTAMP_FILE
 
     @property
     def uses_directory(self) -> bool:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Literal
 
 from autopilot.links.faults import FaultSpec
@@ -12,7 +13,7 @@ KINDS = ("mavlink", "zenoh")
 
 
 def open_transport(kind: str, url: str, role: Role, *, vehicle_id: int = 1,
-                   faults: FaultSpec | None = None) -> Transport:
+                   faults: FaultSpec | None = None, zenoh_config: Path | None = None) -> Transport:
     """`role="vehicle"` publishes StateFrame and receives ActuatorFrame (the simulator or a
     real vehicle's bus adapter); `role="autopilot"` the reverse.
 
@@ -20,11 +21,14 @@ def open_transport(kind: str, url: str, role: Role, *, vehicle_id: int = 1,
     kind "zenoh": `url` is a Zenoh endpoint such as tcp/127.0.0.1:7447; the vehicle listens
     on it and the autopilot connects to it (peer mode, multicast scouting off).
     `faults`: what this end sends goes through a seeded fault injector (autopilot.links.faults).
+    `zenoh_config`: a Zenoh configuration file (authentication, TLS) under the zenoh session.
     """
+    if zenoh_config is not None and kind != "zenoh":
+        raise ValueError("a Zenoh configuration file goes with the zenoh transport only")
     if kind == "mavlink":
         from autopilot.links.mavlink import MavlinkTransport
         return MavlinkTransport(url, role, vehicle_id=vehicle_id, faults=faults)
     if kind == "zenoh":
         from autopilot.links.zenoh_link import ZenohTransport
-        return ZenohTransport(url, role, vehicle_id=vehicle_id, faults=faults)
+        return ZenohTransport(url, role, vehicle_id=vehicle_id, faults=faults, zenoh_config=zenoh_config)
     raise ValueError(f"unknown transport {kind!r}: choose one of {', '.join(KINDS)}")

@@ -44,9 +44,11 @@ import collections
 import errno
 import json
 import math
+import os
 import re
 import select
 import socket
+import stat
 import struct
 import threading
 import time
@@ -141,9 +143,57 @@ def key_expressions(vehicle_id: int) -> tuple[str, str]:
     return f"auv/{vehicle_id}/state", f"auv/{vehicle_id}/actuators"
 
 
-def session_config(url: str, role: str) -> zenoh.Config:
-    """Peer-mode config with only the given endpoint: listen (vehicle) or connect (autopilot)."""
-    config = zenoh.Config()
+class ZenohConfigError(ValueError):
+    """A --zenoh-config file that cannot be used (the message names the file and the key)."""
+
+
+# Files a Zenoh configuration may name for authentication (docs/zenoh-link.md, "Authentication"),
+# and those that hold a secret: readable by their owner only, as ssh demands of a private key.
+CREDENTIAL_FILES = ("transport/auth/usrpwd/dictionary_file", "transport/link/tls/root_ca_certificate",
+                    "transport/link/tls/listen_certificate", "transport/link/tls/listen_private_key",
+                    "transport/link/tls/connect_certificate", "transport/link/tls/connect_private_key")
+SECRET_FILES = frozenset({"transport/auth/usrpwd/dictionary_file", "transport/link/tls/listen_private_key",
+                          "transport/link/tls/connect_private_key"})
+
+
+def _private(path: str) -> bool:
+    return not os.stat(path).st_mode & (stat.S_IRWXG | stat.S_IRWXO)
+
+
+def load_zenoh_config(path: str | os.PathLike) -> zenoh.Config:
+    """Zenoh's own configuration file (JSON5), checked: Zenoh's parser names a bad key and its
+    line; every credential file it names must be readable, the secret ones and a file holding a
+    password by their owner only. ZenohConfigError otherwise."""
+    path = os.fspath(path)
+    try:
+        with open(path, "rb"):
+            pass
+        config = zenoh.Config.from_file(path)
+    except OSError as exc:
+        raise ZenohConfigError(f"{path}: cannot read the Zenoh configuration ({exc.strerror or exc})") from None
+    except zenoh.ZError as exc:
+        raise ZenohConfigError(f"{path}: not a valid Zenoh configuration: {str(exc).split(' at /')[0]}") from None
+    for key in CREDENTIAL_FILES:
+        name = json.loads(config.get_json(key))
+        if not name:
+            continue
+        try:
+            with open(name, "rb"):
+                pass
+        except OSError as exc:
+            raise ZenohConfigError(f"{path}: {key} = {name!r} cannot be read ({exc.strerror or exc})") from None
+        if key in SECRET_FILES and not _private(name):
+            raise ZenohConfigError(f"{path}: {key} = {name!r} is readable by others; chmod 600 {name}")
+    if json.loads(config.get_json("transport/auth/usrpwd/password")) and not _private(path):
+        raise ZenohConfigError(f"{path} holds a password and is readable by others; chmod 600 {path}")
+    return config
+
+
+def session_config(url: str, role: str, base: str | os.PathLike | None = None) -> zenoh.Config:
+    """Peer-mode config with only the given endpoint: listen (vehicle) or connect (autopilot),
+    laid over the Zenoh configuration file `base` (authentication, TLS) when given: mode,
+    scouting and endpoints are always ours."""
+    config = load_zenoh_config(base) if base is not None else zenoh.Config()
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("scouting/gossip/enabled", "false")
@@ -169,7 +219,8 @@ def session_config(url: str, role: str) -> zenoh.Config:
 class ZenohTransport(Transport):
     """One end of the vehicle bus over Zenoh; `role` is "vehicle" or "autopilot"."""
 
-    def __init__(self, url: str, role: str, vehicle_id: int = 1, faults: FaultSpec | None = None):
+    def __init__(self, url: str, role: str, vehicle_id: int = 1, faults: FaultSpec | None = None,
+                 zenoh_config: str | os.PathLike | None = None):
         if role not in ("vehicle", "autopilot"):
             raise ValueError(f"Zenoh link role must be 'vehicle' or 'autopilot', not {role!r}")
         if not isinstance(vehicle_id, int) or vehicle_id < 0:
@@ -192,7 +243,13 @@ class ZenohTransport(Transport):
         self._rsock.setblocking(False)
         self._wsock.setblocking(False)
         try:
-            self._session = zenoh.open(session_config(url, role))
+            config = session_config(url, role, zenoh_config)
+        except ZenohConfigError:
+            self._rsock.close()
+            self._wsock.close()
+            raise
+        try:
+            self._session = zenoh.open(config)
         except zenoh.ZError as e:
             self._rsock.close()
             self._wsock.close()

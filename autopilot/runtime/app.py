@@ -33,6 +33,7 @@ from autopilot.links.factory import open_transport
 from autopilot.links.faults import FaultSpec
 from autopilot.links.gcs.link import DEFAULT_GCS_URL
 from autopilot.links.gcs.params import ParamTable
+from autopilot.links.gcs.signing import SigningSetup
 from autopilot.mission.items import GeodeticOrigin
 from autopilot.mission.progress import ProgressEvent
 from autopilot.mission.runner import MissionRunner
@@ -61,6 +62,7 @@ class AppOptions:
     vehicle_link: str
     transport: str = "mavlink"
     faults: FaultSpec | None = None    # injected into what we send on the vehicle bus (tests, RELIABILITY.md)
+    zenoh_config: Path | None = None   # Zenoh's own configuration (authentication) under the session
     lockstep: bool = False
     vehicle_id: int = 1
     arm: bool = False
@@ -72,6 +74,7 @@ class AppOptions:
     sysid: int | None = None           # MAVLink system id toward the GCS (default: vehicle_id)
     compid: int = 1                    # MAV_COMP_ID_AUTOPILOT1: MAVSDK only takes component 1 as an autopilot
     tlog_path: Path | None = None
+    signing: SigningSetup | None = None  # MAVLink 2 signing on the GCS links (None: off)
     params_path: Path | None = None    # where PARAM_SET values persist (None: not saved)
     mission_store: Path | None = None  # where a mission accepted over MAVLink persists (None: not saved)
 
@@ -115,7 +118,8 @@ class AutopilotApp:
         self.link.hold = lambda frame: self.core.zero(frame).frame
         if options.lockstep:
             self.link.on_lockstep = self.scheduler.notify_state
-        self.status = StatusPrinter(self.supervisor, self.link, self.scheduler, options.status_interval)
+        self.status = StatusPrinter(self.supervisor, self.link, self.scheduler, options.status_interval,
+                                    gcs=lambda: self.ground.link_stats() if self.ground is not None else {})
         for event in self.runner.load():
             self.emit(event)
         if mission is not None and isinstance(controller, TrackingController):
@@ -165,12 +169,14 @@ class AutopilotApp:
             loop.add_signal_handler(sig, self._stop.set)
         self._warm_up()
         self.link.attach(open_transport(self.opt.transport, self.opt.vehicle_link, "autopilot",
-                                        vehicle_id=self.opt.vehicle_id, faults=self.opt.faults))
+                                        vehicle_id=self.opt.vehicle_id, faults=self.opt.faults,
+                                        zenoh_config=self.opt.zenoh_config))
         if self.opt.log_path is not None:
             self.loops.log = TickLogWriter(self.opt.log_path, self._log_meta())
         self.ground = GroundSegment(self.opt.gcs_urls, self.config, self.params, self.supervisor, self.link,
                                     self.scheduler, self._on_params, sysid=self.sysid, compid=self.opt.compid,
-                                    params_path=self.opt.params_path, tlog_path=self.opt.tlog_path)
+                                    params_path=self.opt.params_path, tlog_path=self.opt.tlog_path,
+                                    signing=self.opt.signing)
         self.ground.watch()
         self.link.watch()
         self.emit(Event(f"autopilot up: {self.opt.transport} {self.opt.vehicle_link}, "

@@ -6,6 +6,10 @@ mission protocol's re-requests, and for the telemetry due on the vehicle's clock
 cycle reads one control tick — the state it answered, its reference and command — into a
 `Snapshot` stamped with that state's vehicle time (docs/gcs.md, "Time base"). Events (text and
 mission progress) reach the ground stations through `publish`.
+
+With signing (docs/gcs.md, "Signing") every link signs with one key; the signing timestamp
+follows the wall clock, is saved every SAVE_PERIOD s and at exit, and a SETUP_SIGNING the
+service accepted changes the key on every link at once and persists it.
 """
 
 from __future__ import annotations
@@ -19,10 +23,11 @@ import numpy as np
 from autopilot.config import AutopilotConfig
 from autopilot.links.gcs.link import GcsLink, Tlog
 from autopilot.links.gcs.params import ParamTable
+from autopilot.links.gcs.signing import SAVE_PERIOD, SigningError, SigningSetup, now_timestamp, write_key
 from autopilot.links.gcs.service import GcsService
 from autopilot.links.gcs.telemetry import Snapshot
 from autopilot.mission.progress import ProgressEvent
-from autopilot.requests import Event
+from autopilot.requests import Event, Severity
 from autopilot.runtime.vehicle_link import VehicleLink
 from autopilot.vehicle.modes import Mode
 from autopilot.vehicle.supervisor import Supervisor
@@ -33,17 +38,73 @@ POLL_PERIOD = 0.01      # s wall between service polls
 class GroundSegment:
     def __init__(self, urls: list[str], config: AutopilotConfig, params: ParamTable, supervisor: Supervisor,
                  link: VehicleLink, scheduler, on_params, *, sysid: int, compid: int,
-                 params_path: Path | None, tlog_path: Path | None):
+                 params_path: Path | None, tlog_path: Path | None, signing: SigningSetup | None = None):
         self.supervisor, self.link, self.scheduler = supervisor, link, scheduler
+        self.signing = signing or SigningSetup()
         self._boot = time.monotonic()
         self._unix_at_zero: float | None = None     # Unix time of vehicle time 0, for the tlog's stamps
         self._last_vehicle_time = 0.0
         self._tlog = Tlog(tlog_path, self._tlog_time) if tlog_path is not None else None
-        self.links = [GcsLink(url, sysid, compid, self._tlog) for url in urls]
+        sg = self.signing
+        timestamp = sg.timestamps.boot() if sg.timestamps is not None else now_timestamp()
+        self.links = [GcsLink(url, sysid, compid, self._tlog, signing_key=sg.key, signing_timestamp=timestamp,
+                              link_id=i, trusted=url in sg.trusted) for i, url in enumerate(urls)]
         self.service = GcsService(self.links, config, params, supervisor, self.snapshot, on_params,
                                   sysid=sysid, compid=compid, params_path=params_path,
-                                  mission=supervisor.runner.protocol)
+                                  mission=supervisor.runner.protocol, on_signing=self._set_key)
         self._fds: dict[int, GcsLink] = {}
+        self._next_timestamp_save = time.monotonic()        # saved at once: this boot's start
+
+    # -- signing ------------------------------------------------------------------------------------
+    def _set_key(self, key: bytes | None, initial_timestamp: int) -> str | None:
+        """An accepted SETUP_SIGNING: the key on every link from now on, saved for the next boot
+        (None: signing off, the saved key removed). A sentence when it could not be saved (the
+        key is in force anyway: the operator who sent it holds it)."""
+        timestamp = max([initial_timestamp, now_timestamp()] + [lk.signing_timestamp for lk in self.links])
+        for lk in self.links:
+            lk.set_signing(key, timestamp)
+        path = self.signing.key_path
+        if path is None:
+            return None
+        try:
+            if key is None:
+                path.unlink(missing_ok=True)
+            else:
+                write_key(path, key)
+        except OSError as exc:
+            return f"key in force but not saved to {path}: {exc.strerror or exc}"
+        return None
+
+    def signing_timestamp(self) -> int:
+        return max(lk.signing_timestamp for lk in self.links) if self.links else now_timestamp()
+
+    def _keep_timestamp(self, now: float, final: bool = False) -> None:
+        """Signing timestamps follow the wall clock (pymavlink only counts frames), so a peer that
+        restarts does not find ours a minute behind; saved every SAVE_PERIOD s and at exit."""
+        wall = now_timestamp()
+        for lk in self.links:
+            if lk.signing and lk.mav.signing.timestamp < wall:
+                lk.mav.signing.timestamp = wall
+        store = self.signing.timestamps
+        if store is None or not any(lk.signing for lk in self.links):
+            return
+        if final or now >= self._next_timestamp_save:
+            self._next_timestamp_save = now + SAVE_PERIOD
+            try:
+                store.save(self.signing_timestamp())
+            except (OSError, SigningError) as exc:
+                self.service.statustext(f"WARNING signing timestamp not saved to {store.path}: {exc}",
+                                        Severity.WARNING)
+
+    def link_stats(self) -> dict[str, dict]:
+        """Per GCS link: frames in and out, bad and garbage, and the signing counters when it signs."""
+        out = {}
+        for lk in self.links:
+            stats = dict(lk.stats)
+            if lk.signing:
+                stats["signing"] = lk.signing_counts()
+            out[lk.url] = stats
+        return out
 
     # -- events out -------------------------------------------------------------------------------
     def publish(self, event: Event | ProgressEvent) -> None:
@@ -131,7 +192,9 @@ class GroundSegment:
     async def run(self, stop: asyncio.Event) -> None:
         """Heartbeat, telemetry, GCS loss and protocol timeouts: wall clock, 100 Hz polling."""
         while not stop.is_set():
-            self.service.poll(time.monotonic(), self.vehicle_time())
+            now = time.monotonic()
+            self.service.poll(now, self.vehicle_time())
+            self._keep_timestamp(now)
             if self._tlog is not None:
                 self._tlog.flush()
             await asyncio.sleep(POLL_PERIOD)
@@ -141,6 +204,7 @@ class GroundSegment:
         for fd in self._fds:
             loop.remove_reader(fd)
         self._fds.clear()
+        self._keep_timestamp(time.monotonic(), final=True)
         for gcs_link in self.links:
             gcs_link.close()
         if self._tlog is not None:

@@ -14,6 +14,7 @@ from autopilot.config.state_dir import legacy_files, start_report, state_files
 from autopilot.links.factory import KINDS
 from autopilot.links.faults import FAULTS_HELP, fault_spec
 from autopilot.links.gcs.link import DEFAULT_GCS_URL
+from autopilot.links.gcs.signing import SigningError, SigningSetup, TimestampStore, load_key
 from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_overrides
 from autopilot.mission.trajectory_file import load_trajectory_mission
 from autopilot.runtime.app import AppOptions, AutopilotApp
@@ -33,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "a Zenoh endpoint such as tcp/127.0.0.1:7447 (the vehicle listens, we connect)")
     ap.add_argument("--transport", choices=KINDS, default="mavlink", help="vehicle bus transport (default mavlink)")
     ap.add_argument("--faults", type=fault_spec, default=None, metavar="SPEC", help=FAULTS_HELP)
+    ap.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                    help="with --transport zenoh: Zenoh's own configuration file (JSON5) for authentication "
+                         "(user/password, TLS); see docs/zenoh-link.md, \"Authentication\"")
     ap.add_argument("--lockstep", action="store_true",
                     help="tick once per state frame on the vehicle's clock (with auv-sim run --lockstep)")
     ap.add_argument("--config", type=Path, default=DEFAULT_AUTOPILOT, help="autopilot TOML (default config/autopilot.toml)")
@@ -51,6 +55,14 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--gcs", action="append", metavar="URL",
                    help="GCS link, a pymavlink connection string; repeatable (default udpout:127.0.0.1:14550, "
                         "where QGroundControl and MAVProxy listen)")
+    g.add_argument("--gcs-trusted", action="append", metavar="URL", default=[],
+                   help="a GCS link that also takes unsigned frames and SETUP_SIGNING (a cable or USB serial link "
+                        "only you can reach); repeatable")
+    g.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="sign the GCS links (MAVLink 2): FILE holds the 32-byte key as 64 hex digits, or a passphrase "
+                        "hashed with SHA-256 as MAVProxy's `signing key` does; it must be readable by its owner only. "
+                        "Unsigned messages are then refused except RADIO_STATUS (default: signing.key in the state "
+                        "directory if a SETUP_SIGNING stored one, else no signing; docs/gcs.md, \"Signing\")")
     g.add_argument("--sysid", type=int, metavar="N", help="MAVLink system id toward the GCS (default: --vehicle-id)")
     g.add_argument("--compid", type=int, default=1, metavar="N",
                    help="MAVLink component id (default 1, MAV_COMP_ID_AUTOPILOT1: MAVSDK needs it)")
@@ -102,11 +114,28 @@ def main(argv=None) -> int:
             return 2
     for line in start_report(files, applied, legacy_files(args.config)):
         log.warning(line) if line.startswith("WARNING") else log.info(line)
+    try:
+        signing = signing_setup(args, files)
+    except SigningError as exc:
+        print(f"auv-autopilot: signing: {exc}", file=sys.stderr)
+        return 2
+    if args.zenoh_config is not None:
+        if args.transport != "zenoh":
+            print("auv-autopilot: --zenoh-config goes with --transport zenoh", file=sys.stderr)
+            return 2
+        from autopilot.links.zenoh_link import ZenohConfigError, load_zenoh_config
+        try:
+            load_zenoh_config(args.zenoh_config)      # checked now: never a half-started process
+        except ZenohConfigError as exc:
+            print(f"auv-autopilot: {exc}", file=sys.stderr)
+            return 2
     options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, faults=args.faults,
+                         zenoh_config=args.zenoh_config,
                          lockstep=args.lockstep,
                          vehicle_id=args.vehicle_id, arm=args.arm, log_path=args.log,
                          status_interval=args.status_interval, duration=args.duration,
-                         gcs_urls=args.gcs or [DEFAULT_GCS_URL], sysid=args.sysid, compid=args.compid,
+                         gcs_urls=(args.gcs or ([] if args.gcs_trusted else [DEFAULT_GCS_URL])) + args.gcs_trusted,
+                         signing=signing, sysid=args.sysid, compid=args.compid,
                          tlog_path=args.tlog, params_path=files.params, mission_store=files.mission)
     app = AutopilotApp(config, mission, options, params, controller_for=profiles.controller_for)
     try:
@@ -117,6 +146,25 @@ def main(argv=None) -> int:
         return 2
     except KeyboardInterrupt:
         return 0
+
+
+def signing_setup(args, files) -> SigningSetup:
+    """The signing key (--signing-key FILE, else the one a SETUP_SIGNING saved in the state
+    directory, else none), where a new one persists and the timestamp file; SigningError names
+    the file when a key cannot be used."""
+    saved = files.signing_key
+    key = None
+    if args.signing_key is not None:
+        key = load_key(args.signing_key)
+        if saved.exists() and load_key(saved) != key:
+            log.warning(f"WARNING signing key from {args.signing_key}; the one SETUP_SIGNING stored in {saved} "
+                        "is not used")
+        log.info(f"signing on: key from {args.signing_key}")
+    elif saved.exists():
+        key = load_key(saved)
+        log.info(f"signing on: key from {saved} (set by SETUP_SIGNING)")
+    return SigningSetup(key=key, key_path=saved, timestamps=TimestampStore(files.signing_timestamp),
+                        trusted=frozenset(args.gcs_trusted))
 
 
 if __name__ == "__main__":

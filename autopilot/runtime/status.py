@@ -15,8 +15,10 @@ from autopilot.runtime.vehicle_link import VehicleLink
 from autopilot.vehicle.supervisor import Supervisor
 
 
-def status_line(supervisor: Supervisor, link: VehicleLink, loop_stats, ticks: int, elapsed: float) -> str:
-    """The status of the last `elapsed` s of wall time, in which `ticks` states were answered."""
+def status_line(supervisor: Supervisor, link: VehicleLink, loop_stats, ticks: int, elapsed: float,
+                gcs: dict | None = None) -> str:
+    """The status of the last `elapsed` s of wall time, in which `ticks` states were answered;
+    `gcs`: the GCS links' counters by connection string."""
     core = supervisor.core
     r = core.last_result
     f = link.frame
@@ -34,14 +36,17 @@ def status_line(supervisor: Supervisor, link: VehicleLink, loop_stats, ticks: in
         "loops": {s.name: {"overruns": s.overruns, "missed": s.missed,
                            "late_p99_us": round(s.lateness_p99 * 1e6, 1)} for s in loop_stats},
     }
+    if gcs:
+        status["gcs"] = gcs
     return json.dumps(status)
 
 
 class StatusPrinter:
     """Counts answered states between lines and prints them at the wall-clock interval."""
 
-    def __init__(self, supervisor: Supervisor, link: VehicleLink, scheduler, interval: float):
+    def __init__(self, supervisor: Supervisor, link: VehicleLink, scheduler, interval: float, gcs=None):
         self.supervisor, self.link, self.scheduler = supervisor, link, scheduler
+        self.gcs = gcs or dict
         self.interval = interval
         self._last_answers = 0
         self._last_time: float | None = None
@@ -54,6 +59,6 @@ class StatusPrinter:
     def print(self, now: float) -> None:
         elapsed = max(1e-9, now - self._last_time) if self._last_time is not None else self.interval
         ticks = self.link.answers - self._last_answers
-        print(status_line(self.supervisor, self.link, self.scheduler.stats(), ticks, elapsed), flush=True)
+        print(status_line(self.supervisor, self.link, self.scheduler.stats(), ticks, elapsed, self.gcs()), flush=True)
         self._last_answers = self.link.answers
         self._last_time = now

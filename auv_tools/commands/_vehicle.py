@@ -5,14 +5,17 @@ waiting for the vehicle, progress bars on stderr, and turning failures into exit
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Callable
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from autopilot.argtypes import positive_float
+from autopilot.links.gcs.signing import load_key
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from auv_tools.gcs.client import DEFAULT_URL, GcsClient, GcsError, LinkError
 from auv_tools.missions import MissionFileError
@@ -27,11 +30,20 @@ def add_link_options(p: argparse.ArgumentParser, timeout: float = 5.0) -> None:
     p.add_argument("--timeout", type=positive_float, default=timeout, metavar="S",
                    help=f"seconds to wait for the vehicle and for each answer (default {timeout:g})")
     p.add_argument("--sysid", type=int, default=1, metavar="ID", help="the vehicle's MAVLink system id (default 1)")
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="sign with the key in FILE (64 hex digits or a passphrase; owner-readable only), as the "
+                        "autopilot's --signing-key; default: $AUV_SIGNING_KEY if set, else unsigned")
+
+
+def signing_key(args: argparse.Namespace) -> bytes | None:
+    """The key of --signing-key FILE (or $AUV_SIGNING_KEY FILE); ValueError naming the file."""
+    path = args.signing_key or (Path(os.environ["AUV_SIGNING_KEY"]) if os.environ.get("AUV_SIGNING_KEY") else None)
+    return load_key(path) if path is not None else None
 
 
 def open_client(args: argparse.Namespace) -> GcsClient:
     """The client, once the vehicle's HEARTBEAT has been seen (GcsError otherwise)."""
-    client = GcsClient(args.connect, target_system=args.sysid, timeout=args.timeout)
+    client = GcsClient(args.connect, target_system=args.sysid, timeout=args.timeout, signing_key=signing_key(args))
     try:
         with stderr.status(f"waiting for the vehicle on {args.connect}"):
             client.wait_heartbeat()

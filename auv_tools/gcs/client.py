@@ -23,6 +23,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+from autopilot.links.gcs.signing import now_timestamp  # noqa: E402
 from autopilot.mission.items import Mission, MissionItem, f32  # noqa: E402
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
@@ -171,7 +172,9 @@ class GcsClient:
 
     def __init__(self, url: str = DEFAULT_URL, *, target_system: int = 1,
                  target_component: int = mavlink2.MAV_COMP_ID_AUTOPILOT1, timeout: float = 5.0,
-                 source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID):
+                 source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
+                 signing_key: bytes | None = None):
+        """`signing_key`: sign what we send and take only signed frames (MAVLink 2 signing)."""
         self.url, self.timeout = url, timeout
         self.target_system, self.target_component = target_system, target_component
         try:
@@ -186,6 +189,8 @@ class GcsClient:
         self.conn.mav = mavlink2.MAVLink(self.conn, srcSystem=source_system, srcComponent=source_component)
         self.conn.mav.robust_parsing = True
         self.mav = self.conn.mav
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True, initial_timestamp=now_timestamp())
         self.telemetry = Telemetry()
         self._last_own_heartbeat = 0.0
         self._confirmation = 0

@@ -25,12 +25,12 @@ MAVPROXY = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent))
 class MavproxyProcess:
     """mavproxy.py with a pipe on stdin and its output collected line by line."""
 
-    def __init__(self, master: str, state_dir: Path):
+    def __init__(self, master: str, state_dir: Path, modules: str = "link,param,wp,arm,misc,cmdlong,mode"):
         self.lines: list[str] = []
         self._cond = threading.Condition()
         self.proc = subprocess.Popen(
             [sys.executable, MAVPROXY, f"--master={master}", f"--state-basedir={state_dir}",
-             "--default-modules=link,param,wp,arm,misc,cmdlong,mode",
+             f"--default-modules={modules}",
              "--cmd=set param_ftp 0;set flushlogs 1"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
             cwd=state_dir, start_new_session=True)

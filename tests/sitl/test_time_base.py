@@ -27,7 +27,7 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from autopilot.runtime.tick_log import read_tick_log  # noqa: E402
 from auv_tools.sitl_pair import Flight, FlightSpec, free_port  # noqa: E402
-from ground_vehicle import REPO, auv  # noqa: E402
+from ground_vehicle import auv  # noqa: E402
 
 FLOAT32_M = 1e-5       # float32 carries ~7 digits: 1e-5 m on positions of tens of metres
 

@@ -29,6 +29,7 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 from autopilot.config import AutopilotConfig  # noqa: E402
 from autopilot.links.gcs import telemetry  # noqa: E402
 from autopilot.links.gcs.link import GcsLink  # noqa: E402
+from autopilot.links.gcs.signing import is_disable_key  # noqa: E402
 from autopilot.links.gcs.params import BY_NAME, PARAMS, ParamTable, save_overrides  # noqa: E402
 from autopilot.links.gcs.telemetry import STREAM_BY_ID, STREAM_IDS, Snapshot  # noqa: E402
 from autopilot.mission.progress import ProgressEvent, ProgressKind  # noqa: E402
@@ -88,7 +89,8 @@ class GcsService:
     def __init__(self, links: list[GcsLink], config: AutopilotConfig, params: ParamTable,
                  control: VehicleControl, snapshot: Callable[[], Snapshot],
                  on_params: Callable[[AutopilotConfig], None], *, sysid: int, compid: int,
-                 params_path: Path | None, mission: MissionPort | None = None):
+                 params_path: Path | None, mission: MissionPort | None = None,
+                 on_signing: Callable[[bytes | None, int], str | None] | None = None):
         self.links = links
         self.config = config
         self.params = params
@@ -98,6 +100,7 @@ class GcsService:
         self.sysid, self.compid = sysid, compid
         self.params_path = params_path
         self.mission = mission
+        self.on_signing = on_signing
         self._mission_link: GcsLink | None = None
         self._boot: float | None = None
         self._next_heartbeat = 0.0
@@ -162,6 +165,8 @@ class GcsService:
                 link.send(M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
         elif kind == "FILE_TRANSFER_PROTOCOL":
             link.send(self._ftp_nak(msg))
+        elif kind == "SETUP_SIGNING":
+            self._on_setup_signing(link, msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             request = self._guided_request(msg)
             outcome = self.control.handle(request) if not isinstance(request, str) else Outcome.refused(request)
@@ -375,6 +380,31 @@ class GcsService:
                                 Severity.WARNING)
         if result.reason:
             self.statustext(f"WARNING {result.reason}", Severity.WARNING)
+
+    # -- signing ------------------------------------------------------------------------------------
+    def _on_setup_signing(self, link: GcsLink, msg) -> None:
+        """A new signing key for every link (an all-zero key and timestamp: signing off), only
+        from a link that signs — so the request was signed with the key in force — or one marked
+        trusted, and never while armed (ArduPilot's rule). MAVLink has no ACK for it: the answer
+        is a STATUSTEXT."""
+        if not (link.signing or link.trusted):
+            self.statustext(f"SETUP_SIGNING refused on {link.url}: only over a signed link or one given "
+                            "with --gcs-trusted", Severity.WARNING)
+            return
+        if self.control.armed:
+            self.statustext("SETUP_SIGNING refused: disarm first", Severity.WARNING)
+            return
+        if self.on_signing is None:
+            self.statustext("SETUP_SIGNING refused: signing is not available here", Severity.WARNING)
+            return
+        key, timestamp = bytes(msg.secret_key), int(msg.initial_timestamp)
+        error = self.on_signing(None if is_disable_key(key, timestamp) else key, timestamp)
+        if error:
+            self.statustext(f"SETUP_SIGNING failed: {error}", Severity.WARNING)
+        elif is_disable_key(key, timestamp):
+            self.statustext("Signing off: unsigned messages are accepted", Severity.WARNING)
+        else:
+            self.statustext("Signing key set: unsigned messages are refused", Severity.NOTICE)
 
     # -- FTP ---------------------------------------------------------------------------------------
     def _ftp_nak(self, msg):
