@@ -3,6 +3,7 @@
 #   ./dev.sh demo [auv demo options]   flies the paper mission: simulator + autopilot + live telemetry
 #   ./dev.sh test [pytest options]     runs the test suite (what CI runs)
 #   ./dev.sh fast [pytest options]     unit and model tiers only: the inner loop of development
+#   ./dev.sh fuzz [options]            the fuzz campaign: 10^5 cases per fuzz target (benchmarks/fuzz.py --help)
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 cd "$here"
@@ -24,5 +25,6 @@ case "$cmd" in
   demo) exec "$venv/bin/auv" demo "$@" ;;
   test) exec "$venv/bin/python" -m pytest "$@" ;;
   fast) exec "$venv/bin/python" -m pytest -m "unit or model" "$@" ;;
-  *) echo "usage: ./dev.sh demo|test|fast [options]" >&2; exit 2 ;;
+  fuzz) exec "$venv/bin/python" benchmarks/fuzz.py "$@" ;;
+  *) echo "usage: ./dev.sh demo|test|fast|fuzz [options]" >&2; exit 2 ;;
 esac

@@ -190,7 +190,7 @@ AUTOPILOT_KEYS = [tuple(p.key.split(".")) for s in AUTOPILOT_SECTIONS for p in s
 KNOWN = set(PARAM) | set(SECTION)
 
 
-@budget(ci=300)
+@budget(ci=200)
 @given(m=mutations(AUTOPILOT, AUTOPILOT_KEYS))
 @example(m=({**AUTOPILOT, "model": {**AUTOPILOT["model"], "mass": 1.7e308, "added_mass": [0.0, 1e308, 1e308]}},
             [("set", ("model", "mass"), 1.7e308), ("set", ("model", "added_mass"), [0.0, 1e308, 1e308])]))

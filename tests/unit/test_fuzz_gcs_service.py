@@ -137,7 +137,7 @@ def _params_of(msg) -> tuple:
     return (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
 
 
-@budget(ci=400)
+@budget(ci=200)
 @given(c=commands(), answers=st.lists(st.booleans(), min_size=1, max_size=3))
 @example(c=(wire(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, math.nan, 0, 0, 0, 0, 0, 0)),
             (1, 1), GCS), answers=[True])
@@ -170,7 +170,7 @@ def test_fuzz_every_command_gets_one_valid_ack_on_its_link(c, answers):
         assert any(m.get_type() == "STATUSTEXT" for m in a.sent) or not vehicle.requests
 
 
-@budget(ci=300)
+@budget(ci=150)
 @given(c=commands().filter(lambda c: c[0].command in VEHICLE_COMMANDS and for_us(c[1])))
 @example(c=(wire(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, math.nan, 0, 0, 0, 0, 0, 0)),
             (1, 1), GCS))
@@ -288,7 +288,7 @@ def param_sets(draw):
                                             draw(param_values(pid)), draw(integers_of("uint8_t"))), draw(sources))
 
 
-@budget(ci=400)
+@budget(ci=200)
 @given(msgs=st.lists(param_sets(), min_size=1, max_size=5), armed=st.booleans(),
        speed=st.none() | st.sampled_from([0.5, 1.0, 2.0, 50.0]))
 @guarded
@@ -348,7 +348,7 @@ def test_fuzz_param_request_read_answers_one_value_or_says_why(pid, index, targe
 
 
 # -- guided targets, FTP, PING, anything -----------------------------------------------------------------
-@budget(ci=300)
+@budget(ci=150)
 @given(msg=messages(M.MAVLink_set_position_target_local_ned_message,
                     coordinate_frame=M.MAV_FRAME_LOCAL_NED), frame=st.sampled_from([M.MAV_FRAME_LOCAL_NED,
                                                                                     M.MAV_FRAME_LOCAL_OFFSET_NED])
@@ -379,7 +379,7 @@ def test_fuzz_position_targets_ask_the_vehicle_what_the_message_says(msg, frame,
         np.testing.assert_array_equal(r.velocity, [msg.vx, msg.vy, msg.vz])
 
 
-@budget(ci=200)
+@budget(ci=60)
 @given(msg=messages(M.MAVLink_file_transfer_protocol_message), src=sources)
 @guarded
 def test_fuzz_ftp_any_payload_gets_one_nak_to_its_sender(msg, src):
@@ -424,7 +424,7 @@ ANY_MESSAGES = [M.MAVLink_heartbeat_message, M.MAVLink_command_long_message, M.M
                 M.MAVLink_request_data_stream_message, M.MAVLink_radio_status_message]
 
 
-@budget(ci=200)
+@budget(ci=100)
 @given(stream=st.lists(st.tuples(st.sampled_from(ANY_MESSAGES).flatmap(messages), sources, st.booleans(),
                                  st.floats(0, 1e4)), max_size=12))
 @guarded

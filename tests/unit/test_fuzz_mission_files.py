@@ -190,7 +190,7 @@ def _replace(node, path, value):
     return node
 
 
-@budget(ci=300)
+@budget(ci=150)
 @given(mission=missions, data=st.data())
 @guarded
 def test_fuzz_near_valid_plans(mission, data):
@@ -208,7 +208,7 @@ tokens = st.one_of(st.sampled_from(["nan", "inf", "-inf", "1e400", "1e305", "-1e
                    st.integers().map(str), st.floats().map(repr))
 
 
-@budget(ci=300)
+@budget(ci=150)
 @given(mission=missions, data=st.data())
 @guarded
 def test_fuzz_near_valid_waypoints(mission, data):
@@ -241,7 +241,7 @@ toml_keys = st.sampled_from(["north", "east", "lat", "lon", "depth", "speed", "r
                              "frame", "params", "x", "y", "z", "name", "bogus"])
 
 
-@budget(ci=300)
+@budget(ci=150)
 @given(mission=missions, data=st.data())
 @guarded
 def test_fuzz_near_valid_toml(mission, data):

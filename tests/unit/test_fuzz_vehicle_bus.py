@@ -448,7 +448,7 @@ walls = st.one_of(st.none(), st.lists(st.sampled_from([0.0, 1e-3, 0.01, 0.5, 2.0
                                       min_size=30, max_size=30).map(lambda steps: list(np.cumsum(steps))))
 
 
-@budget(ci=300)
+@budget(ci=150)
 @given(period=st.sampled_from([0.01, 0.1, 1e-4]), frames=st.lists(state_frames(), max_size=30), wall=walls)
 @guarded
 def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, frames, wall):
@@ -484,7 +484,7 @@ def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, fra
         assert c.lost >= 0 and c.epochs <= c.accepted
 
 
-@budget(ci=200)
+@budget(ci=100)
 @given(fields=st.lists(odometry_fields(foreign=False), max_size=8))
 @guarded
 def test_fuzz_decoded_odometry_then_state_input_keeps_only_sane_frames(fields):
