@@ -48,10 +48,11 @@ MESSAGE_IDS = sorted(STREAM_BY_ID) + [M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_
 class Link:
     """A GCS link that packs every message it is given, as GcsLink.send does."""
 
-    def __init__(self):
+    def __init__(self, signing: bool = False, trusted: bool = False):
         self.sent: list = []
         self.schedule = StreamSchedule()
         self.last_gcs_heartbeat = None
+        self.url, self.signing, self.trusted = "fuzz", signing, trusted
 
     def send(self, msg) -> None:
         packs(msg)
@@ -93,12 +94,12 @@ def snapshot() -> Snapshot:
                     mission_seq=0, mission_total=2, mission_state=M.MISSION_STATE_ACTIVE)
 
 
-def make(vehicle=None, config=CONFIG):
+def make(vehicle=None, config=CONFIG, links=None, on_signing=None):
     vehicle = vehicle or Vehicle()
-    links = [Link(), Link()]
+    links = links or [Link(), Link()]
     applied: list = []
     service = GcsService(links, config, ParamTable(config), vehicle, snapshot, applied.append,
-                         sysid=1, compid=1, params_path=None)
+                         sysid=1, compid=1, params_path=None, on_signing=on_signing)
     return service, vehicle, links, applied
 
 
@@ -421,7 +422,7 @@ ANY_MESSAGES = [M.MAVLink_heartbeat_message, M.MAVLink_command_long_message, M.M
                 M.MAVLink_set_mode_message, M.MAVLink_param_request_list_message, M.MAVLink_param_request_read_message,
                 M.MAVLink_param_set_message, M.MAVLink_ping_message, M.MAVLink_file_transfer_protocol_message,
                 M.MAVLink_set_position_target_local_ned_message, M.MAVLink_statustext_message,
-                M.MAVLink_request_data_stream_message, M.MAVLink_radio_status_message]
+                M.MAVLink_request_data_stream_message, M.MAVLink_radio_status_message, M.MAVLink_setup_signing_message]
 
 
 @budget(ci=100)
@@ -429,12 +430,52 @@ ANY_MESSAGES = [M.MAVLink_heartbeat_message, M.MAVLink_command_long_message, M.M
                                  st.floats(0, 1e4)), max_size=12))
 @guarded
 def test_fuzz_any_message_stream_never_raises_and_every_reply_packs(stream):
-    """Any mix of messages, any fields, any source, on either link, at any time, with polls in
-    between: the service never raises and every reply can go on the wire."""
-    service, _, links, _ = make(Vehicle(answers=[True, False]))
+    """Any mix of messages, any fields, any source, on either link (one signs), at any time,
+    with polls in between: the service never raises and every reply can go on the wire."""
+    service, _, links, _ = make(Vehicle(answers=[True, False]), links=[Link(signing=True), Link()],
+                                on_signing=lambda key, ts: None)
     for k, (msg, src, first, now) in enumerate(stream):
         service.handle(links[0] if first else links[1], wire(msg, src), now)
         service.poll(now + 0.5, None if k % 2 else now)
+
+
+# -- SETUP_SIGNING ---------------------------------------------------------------------------------------
+@budget(ci=150)
+@given(msg=st.builds(lambda target, key, ts: M.MAVLink_setup_signing_message(*target, key, ts), targets,
+                    st.lists(integers_of("uint8_t"), min_size=32, max_size=32) | st.just([0] * 32),
+                    st.sampled_from([0, 1]) | integers_of("uint64_t")),
+       src=sources, link=st.sampled_from(["plain", "signed", "trusted"]), armed=st.booleans(),
+       answer=st.sampled_from(["none", None, "the disk is full"]))
+@guarded
+def test_fuzz_setup_signing_takes_a_key_only_over_a_signed_or_trusted_link_while_disarmed(msg, src, link, armed,
+                                                                                         answer):
+    """SETUP_SIGNING with any key, timestamp and target, on a plain, signed or trusted link,
+    armed or not, where signing can or cannot be set: the key is handed on (an all-zero key and
+    timestamp as None: signing off) exactly when the message is for us, came over a signed or
+    trusted link and the vehicle is disarmed; otherwise nothing changes. Always one STATUSTEXT
+    saying which, on every link, and it packs."""
+    msg = wire(msg, src)
+    calls: list = []
+
+    def on_signing(key, ts):
+        calls.append((key, ts))
+        return answer
+
+    service, _, links, _ = make(Vehicle(armed=armed), links=[Link(signing=link == "signed",
+                                                                  trusted=link == "trusted"), Link()],
+                                on_signing=None if answer == "none" else on_signing)
+    service.handle(links[0], msg, 0.0)
+    if not for_us((msg.target_system, msg.target_component)):
+        assert not calls and not links[0].sent and not links[1].sent
+        return
+    may = link != "plain" and not armed and answer != "none"
+    note(f"SETUP_SIGNING: {'taken' if may else 'refused'}")
+    key = bytes(msg.secret_key)
+    assert calls == ([(None if not any(key) and msg.initial_timestamp == 0 else key, msg.initial_timestamp)]
+                     if may else []), calls
+    for lk in links:
+        texts = lk.of("STATUSTEXT")
+        assert len(texts) >= 1 and len(texts) == len(lk.sent), lk.sent
 
 
 # -- against the real supervisor ----------------------------------------------------------------------------
