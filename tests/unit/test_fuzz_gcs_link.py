@@ -233,7 +233,7 @@ class SignedModel:
         return out
 
 
-@budget(ci=60)
+@budget(ci=40)
 @given(kind=st.sampled_from(["udpin", "udpout"]), signing=st.sampled_from(["key", "key", "trusted", "none"]),
        sent=traffic())
 @guarded

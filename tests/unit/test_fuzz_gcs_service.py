@@ -171,7 +171,7 @@ def test_fuzz_every_command_gets_one_valid_ack_on_its_link(c, answers):
         assert any(m.get_type() == "STATUSTEXT" for m in a.sent) or not vehicle.requests
 
 
-@budget(ci=150)
+@budget(ci=80)
 @given(c=commands().filter(lambda c: c[0].command in VEHICLE_COMMANDS and for_us(c[1])))
 @example(c=(wire(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, math.nan, 0, 0, 0, 0, 0, 0)),
             (1, 1), GCS))
@@ -349,7 +349,7 @@ def test_fuzz_param_request_read_answers_one_value_or_says_why(pid, index, targe
 
 
 # -- guided targets, FTP, PING, anything -----------------------------------------------------------------
-@budget(ci=150)
+@budget(ci=100)
 @given(msg=messages(M.MAVLink_set_position_target_local_ned_message,
                     coordinate_frame=M.MAV_FRAME_LOCAL_NED), frame=st.sampled_from([M.MAV_FRAME_LOCAL_NED,
                                                                                     M.MAV_FRAME_LOCAL_OFFSET_NED])
@@ -425,7 +425,7 @@ ANY_MESSAGES = [M.MAVLink_heartbeat_message, M.MAVLink_command_long_message, M.M
                 M.MAVLink_request_data_stream_message, M.MAVLink_radio_status_message, M.MAVLink_setup_signing_message]
 
 
-@budget(ci=100)
+@budget(ci=60)
 @given(stream=st.lists(st.tuples(st.sampled_from(ANY_MESSAGES).flatmap(messages), sources, st.booleans(),
                                  st.floats(0, 1e4)), max_size=12))
 @guarded

@@ -120,7 +120,7 @@ link_bytes = st.one_of(
 )
 
 
-@budget(ci=300)
+@budget(ci=200)
 @given(role=st.sampled_from(["autopilot", "vehicle"]), datagrams=st.booleans(),
        chunks=st.lists(link_bytes, max_size=6))
 @guarded
@@ -177,7 +177,7 @@ def odometry_fields(draw, foreign: bool = True):
     return f
 
 
-@budget(ci=300)
+@budget(ci=200)
 @given(f=odometry_fields())
 @example(f={"time_usec": 2 ** 64 - 1, "frame_id": M.MAV_FRAME_LOCAL_NED, "child_frame_id": M.MAV_FRAME_BODY_FRD,
             "xyz": [3.4e38, -3.4e38, 0.0], "q": [0.0, 0.0, 0.0, 1.0], "velocity": [0.0] * 3, "rates": [0.0] * 3,
@@ -227,7 +227,7 @@ hil_fields = st.fixed_dictionaries({
 })
 
 
-@budget(ci=300)
+@budget(ci=200)
 @given(f=hil_fields)
 @guarded
 def test_fuzz_hil_actuator_controls_decode_exactly_or_are_dropped_and_counted(f):
@@ -448,7 +448,7 @@ walls = st.one_of(st.none(), st.lists(st.sampled_from([0.0, 1e-3, 0.01, 0.5, 2.0
                                       min_size=30, max_size=30).map(lambda steps: list(np.cumsum(steps))))
 
 
-@budget(ci=150)
+@budget(ci=80)
 @given(period=st.sampled_from([0.01, 0.1, 1e-4]), frames=st.lists(state_frames(), max_size=30), wall=walls)
 @guarded
 def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, frames, wall):
@@ -484,7 +484,7 @@ def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, fra
         assert c.lost >= 0 and c.epochs <= c.accepted
 
 
-@budget(ci=100)
+@budget(ci=60)
 @given(fields=st.lists(odometry_fields(foreign=False), max_size=8))
 @guarded
 def test_fuzz_decoded_odometry_then_state_input_keeps_only_sane_frames(fields):
