@@ -29,6 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 FILES = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "tests" / "unit").glob("test_fuzz_*.py"))
 STATS = re.compile(r"(\d+) passing, (\d+) failing, and (\d+) invalid")
+GENERATE = re.compile(r"during generate phase \(([\d.]+) seconds\)")
 CALIBRATION = 300
 
 
@@ -60,11 +61,14 @@ def run(node: str, examples: int, log: Path | None) -> dict:
     if log is not None:
         log.mkdir(parents=True, exist_ok=True)
         (log / (re.sub(r"[^A-Za-z0-9_.-]+", "_", node) + ".log")).write_text(output)
-    cases = sum(int(p) + int(f) for p, f, _ in STATS.findall(output.split("Hypothesis Statistics")[-1])[:1])
+    stats = output.split("Hypothesis Statistics")[-1]
+    cases = sum(int(p) + int(f) for p, f, _ in STATS.findall(stats)[:1])
+    generating = float(GENERATE.findall(stats)[0]) if GENERATE.search(stats) else wall
     failed = proc.returncode != 0
     hang = failed and bool(re.search(r"\b(Hang|DeadlineExceeded)\b", output))
     return {"target": node, "examples": examples, "cases": cases, "crashes": int(failed and not hang),
-            "hangs": int(hang), "wall_s": round(wall, 1), "returncode": proc.returncode,
+            "hangs": int(hang), "wall_s": round(wall, 1), "generate_s": round(generating, 1),
+            "returncode": proc.returncode,
             "cpu_s": round(usage.ru_utime + usage.ru_stime, 1)}
 
 
@@ -88,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         with ThreadPoolExecutor(args.jobs) as pool:
             calibrated = list(pool.map(lambda n: run(n, min(CALIBRATION, args.examples), None), nodes))
         for c in calibrated:
-            rate = c["cases"] / max(c["wall_s"], 0.1)
+            rate = c["cases"] / max(c["generate_s"], 0.1)       # cases per second, start-up aside
             plan[c["target"]] = max(1, min(args.examples, int(rate * args.max_minutes * 60)))
     print(f"{len(nodes)} targets, {args.jobs} at a time", file=sys.stderr, flush=True)
 
