@@ -29,7 +29,8 @@ REORDER_HOLD_S = 0.2        # a payload held back for reordering goes out at mos
 
 @dataclass(frozen=True)
 class FaultSpec:
-    """Probabilities per sent frame, and the delay (ms) and its uniform jitter (±ms)."""
+    """Probabilities per sent frame, and the delay (ms) and its uniform jitter (±ms); jitter
+    never reorders (a payload waits for the one before it), only `reorder` does."""
 
     loss: float = 0.0
     duplicate: float = 0.0
@@ -101,6 +102,7 @@ class FaultyWire:
         self._held: tuple[float, bytes] | None = None   # (deadline, payload) held back to reorder
         self._lock = threading.Lock()              # one wire write at a time (caller or timer)
         self._timer = _Timer(self._emit) if spec.delay_ms > 0 or spec.reorder > 0 else None
+        self._last_due = 0.0                       # monotonic time the latest delayed payload goes out
 
     def _rng(self, key: int) -> random.Random:
         n = self._sent.get(key, 0)
@@ -129,7 +131,10 @@ class FaultyWire:
                 continue
             if delay > 0:
                 self.stats["fault_delayed"] += 1
-                self._timer.at(time.monotonic() + delay, payload)
+                # a link's queue varies the latency but keeps the order: a payload never goes out
+                # before one sent earlier (reordering is `reorder`'s alone)
+                self._last_due = max(time.monotonic() + delay, self._last_due)
+                self._timer.at(self._last_due, payload)
             else:
                 self._emit(payload)
 

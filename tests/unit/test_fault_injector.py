@@ -91,6 +91,19 @@ def test_delay_and_jitter_hold_payloads_back():
     assert len(out) == 10 and min(stamps) - sent >= 0.029 and max(stamps) - sent < 0.15
 
 
+def test_jitter_keeps_the_order_as_a_link_queue_does():
+    """Jitter larger than the frame period would reorder most frames if each were delayed on
+    its own (at 100 Hz with ±30 ms, 85 % of the states came late and were dropped)."""
+    out, put = wire()
+    w = FaultyWire(FaultSpec(delay_ms=30, jitter_ms=30, seed=5), put, {})
+    for k in range(50):
+        w.send(k, payload(k))
+        time.sleep(0.002)
+    time.sleep(0.2)
+    w.close()
+    assert out == [payload(k) for k in range(50)], "a jittered link delivered out of order"
+
+
 def test_reorder_lets_the_next_payload_overtake():
     out, put = wire()
     w = FaultyWire(FaultSpec(reorder=1.0, seed=3), put, {})
