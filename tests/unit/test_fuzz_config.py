@@ -194,6 +194,8 @@ KNOWN = set(PARAM) | set(SECTION)
 @given(m=mutations(AUTOPILOT, AUTOPILOT_KEYS))
 @example(m=({**AUTOPILOT, "model": {**AUTOPILOT["model"], "mass": 1.7e308, "added_mass": [0.0, 1e308, 1e308]}},
             [("set", ("model", "mass"), 1.7e308), ("set", ("model", "added_mass"), [0.0, 1e308, 1e308])]))
+@example(m=({**AUTOPILOT, "gains": {**AUTOPILOT["gains"], "k_p1": 1}},       # the fuzzer's own false alarm
+            [("set", ("gains", "k_p1"), {}), ("table", ("gains", "k_p1"), 1)]))
 @guarded
 def test_fuzz_autopilot_config_is_a_named_error_or_a_sane_config(m):
     """config/autopilot.toml with any declared key set to anything, unknown keys, removed keys or
@@ -213,6 +215,8 @@ def test_fuzz_autopilot_config_is_a_named_error_or_a_sane_config(m):
         note("autopilot config: loads")
         for kind, path, value in changes:
             key = ".".join(path)
+            if kind in ("unknown", "table") and key in PARAM:
+                kind = "set"        # the "unknown" name, or the "table" an earlier change made, is a declared key
             if kind in ("unknown", "table"):
                 still = path[-1] in _at(doc, path[:-1]) and not isinstance(_at(doc, path[:-1])[path[-1]], dict)
                 assert not still, f"{kind} {key} = {value!r} was accepted"
