@@ -19,6 +19,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import pytest
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
@@ -340,3 +341,24 @@ def test_regression_a_repeated_final_ack_is_not_accepted_once_the_mission_change
     answer ACCEPTED for a mission no longer in force."""
     replay(False, ("count", dict(peer=A, which=0, n=1, mission_type=0, to=(1, 1))), ("answer", dict(peer=A)),
            ("clear", dict(peer=A, mission_type=0)), ("answer", dict(peer=A)))
+
+
+@pytest.mark.xfail(strict=True, reason="bug: the repeated final ACK of B's previous upload answers an item of its "
+                                       "new, cancelled upload")
+def test_regression_a_new_upload_forgets_the_repeated_final_ack_of_the_previous_one():
+    """Found by the campaign: B's one-item upload is accepted; B starts another (a different
+    mission), which times out and is cancelled; B's late item 0 of the new mission must not be
+    answered ACCEPTED as if it re-sent the last item of the first upload: the mission in force
+    is not the one B now thinks it uploaded."""
+    replay(False, ("upload", dict(peer=B, which=0, n=1, upto=10)),
+           ("count", dict(peer=B, which=1, n=1, mission_type=0, to=(1, 1))),
+           ("silence", dict(polls=6)), ("answer", dict(peer=B)))
+
+
+@pytest.mark.xfail(strict=True, reason="bug: after a refused MISSION_COUNT 501, B's item 0 gets the repeated "
+                                       "ACCEPTED of its previous upload")
+def test_regression_a_refused_count_forgets_the_repeated_final_ack_too():
+    """Found by the campaign: after B's accepted one-item upload, B's MISSION_COUNT 501 is refused
+    (NO_SPACE); B's item 0 then must not be answered ACCEPTED (for a transfer of 501 items)."""
+    replay(False, ("upload", dict(peer=B, which=0, n=1, upto=10)),
+           ("count", dict(peer=B, which=0, n=501, mission_type=0, to=(1, 1))), ("answer", dict(peer=B)))
