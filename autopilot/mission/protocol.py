@@ -85,7 +85,7 @@ class MissionProtocol:
         self.last_rejection: Rejection | None = None
         self._upload: _Upload | None = None
         self._download: tuple[tuple[int, int], float] | None = None   # (peer, deadline)
-        self._last_upload: tuple[tuple[int, int], int, int] | None = None  # (peer, last seq, result)
+        self._last_upload: tuple[tuple[int, int], int, int, bytes] | None = None  # (peer, last seq, result, its key)
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -172,6 +172,8 @@ class MissionProtocol:
         mt = getattr(msg, "mission_type", MISSION_TYPE_MISSION)
         if mt != MISSION_TYPE_MISSION:
             return [self._ack(peer, M.MAV_MISSION_UNSUPPORTED, mt)]
+        if self._last_upload is not None and self._last_upload[0] == peer:
+            self._last_upload = None     # the station has moved on: its items now belong to this transfer
         up = self._upload
         if up is not None and up.peer != peer:
             return [self._ack(peer, M.MAV_MISSION_DENIED)] + statustext(
@@ -191,7 +193,8 @@ class MissionProtocol:
         up = self._upload
         if up is None:
             last = self._last_upload
-            if last is not None and last[0] == peer and last[1] == msg.seq:
+            if last is not None and last[0] == peer and last[1] == msg.seq and \
+                    MissionItem.from_message(msg).key() == last[3]:
                 return [self._ack(peer, last[2])]    # our final ACK was lost: repeat it
             return [self._ack(peer, M.MAV_MISSION_ERROR, getattr(msg, "mission_type", MISSION_TYPE_MISSION))]
         if up.peer != peer:
@@ -204,7 +207,7 @@ class MissionProtocol:
             return [self._request(up, now)]
         self._upload = None
         out = self._install(peer, up.items)
-        self._last_upload = (peer, up.count - 1, out[0].type)
+        self._last_upload = (peer, up.count - 1, out[0].type, up.items[-1].key())   # the same last item again
         return out
 
     # -- download --------------------------------------------------------------------------

@@ -19,7 +19,6 @@ import shutil
 import tempfile
 from pathlib import Path
 
-import pytest
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
@@ -205,7 +204,7 @@ class TwoStations(RuleBasedStateMachine):
           mission_type=mission_types, to=vehicle_targets)
     def count(self, peer, which, n, mission_type, to):
         """MISSION_COUNT for the first n items of one of its missions (n beyond: it cannot answer)."""
-        if mission_type == M.MAV_MISSION_TYPE_MISSION and to == (1, 1):
+        if mission_type == M.MAV_MISSION_TYPE_MISSION and to[0] in (0, 1) and to[1] in (0, 1):   # ours or broadcast
             self.counts[peer], self.sent[peer] = n, {}
             self.plan[peer] = POOL[peer][which][:n]
         self._send(peer, M.MAVLink_mission_count_message(*to, n, mission_type), to)
@@ -343,8 +342,6 @@ def test_regression_a_repeated_final_ack_is_not_accepted_once_the_mission_change
            ("clear", dict(peer=A, mission_type=0)), ("answer", dict(peer=A)))
 
 
-@pytest.mark.xfail(strict=True, reason="bug: the repeated final ACK of B's previous upload answers an item of its "
-                                       "new, cancelled upload")
 def test_regression_a_new_upload_forgets_the_repeated_final_ack_of_the_previous_one():
     """Found by the campaign: B's one-item upload is accepted; B starts another (a different
     mission), which times out and is cancelled; B's late item 0 of the new mission must not be
@@ -355,10 +352,15 @@ def test_regression_a_new_upload_forgets_the_repeated_final_ack_of_the_previous_
            ("silence", dict(polls=6)), ("answer", dict(peer=B)))
 
 
-@pytest.mark.xfail(strict=True, reason="bug: after a refused MISSION_COUNT 501, B's item 0 gets the repeated "
-                                       "ACCEPTED of its previous upload")
 def test_regression_a_refused_count_forgets_the_repeated_final_ack_too():
     """Found by the campaign: after B's accepted one-item upload, B's MISSION_COUNT 501 is refused
     (NO_SPACE); B's item 0 then must not be answered ACCEPTED (for a transfer of 501 items)."""
     replay(False, ("upload", dict(peer=B, which=0, n=1, upto=10)),
            ("count", dict(peer=B, which=0, n=501, mission_type=0, to=(1, 1))), ("answer", dict(peer=B)))
+
+
+def test_regression_a_broadcast_count_is_a_transfer_like_one_addressed_to_us():
+    """The campaign's false alarm, kept so the model stays right: a MISSION_COUNT to (0, 0) is
+    for us (broadcast), so the station's item 0 after it belongs to that one-item transfer."""
+    replay(False, ("count", dict(peer=B, which=0, n=501, mission_type=0, to=(1, 1))),
+           ("count", dict(peer=B, which=0, n=1, mission_type=0, to=(0, 0))), ("answer", dict(peer=B)))
