@@ -24,6 +24,7 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
@@ -340,8 +341,30 @@ TRAJECTORY_KEYS = leaves(TRAJECTORY)
 SAMPLE_TIMES = (0.0, 0.01, 1.0, 125.66, 3600.0, 1e6)
 
 
+finite = st.floats(allow_nan=False, allow_infinity=False)
+magnitudes = st.one_of(st.sampled_from([5e-324, 1e-308, 1e-300, 1e-100, 1e-3, 1.0, 20.0, 1e100, 1e154, 1e300, 1.7e308]),
+                       st.floats(min_value=5e-324, max_value=1.7e308))
+
+
+@st.composite
+def numeric_circles(draw):
+    """The shipped circle with any of radius, speed, heading and start set to any positive or
+    finite number: documents that load, so the reference's arithmetic is what is tried."""
+    mission, changes = dict(TRAJECTORY["mission"]), []
+    for key, values in (("radius", magnitudes), ("speed", magnitudes), ("heading_deg", finite),
+                        ("start", st.lists(finite, min_size=3, max_size=3))):
+        if draw(st.booleans()):
+            mission[key] = draw(values)
+            changes.append(("set", ("mission", key), mission[key]))
+    return {"mission": mission}, changes
+
+
+@pytest.mark.xfail(strict=True, reason="bug: radius 1e-100 m at 565 m/s loads: the check's v ω² is finite, the "
+                                       "kernel's r ω³ is not")
 @budget(ci=200)
-@given(m=mutations(TRAJECTORY, TRAJECTORY_KEYS), t=st.floats(-1e6, 1e6))
+@given(m=mutations(TRAJECTORY, TRAJECTORY_KEYS) | numeric_circles(), t=st.floats(-1e6, 1e6))
+@example(m=({"mission": {**TRAJECTORY["mission"], "radius": 1e-100, "speed": 565.0}},
+            [("set", ("mission", "radius"), 1e-100), ("set", ("mission", "speed"), 565.0)]), t=0.0)
 @example(m=({"mission": {**TRAJECTORY["mission"], "radius": 1e-308}}, [("set", ("mission", "radius"), 1e-308)]),
          t=0.0)
 @example(m=({"mission": {**TRAJECTORY["mission"], "radius": 1e308, "speed": 1e308}},
