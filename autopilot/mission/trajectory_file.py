@@ -26,11 +26,16 @@ def load_trajectory_mission(file: str | Path) -> TrajectoryMission:
     m.string("kind", choices=("circle",))  # the only trajectory kind so far; missions add more
     radius, speed = m.number("radius", positive=True), m.number("speed", positive=True)
     origin = m.vector("start", default=[0.0, 0.0, 0.0])
-    # |ξ_r − start| ≤ 2r, |v_r| = v, |v̇_r| = v ω, |v̈_r| = v ω² (ω = v / r); the heading's rotation
-    # mixes two components, so 3× each must still be a float
-    rate = speed / radius
-    if not all(math.isfinite(3.0 * x) for x in (radius, speed, speed * rate, speed * rate * rate)) or \
-            not math.isfinite(float(np.max(np.abs(origin))) + 3.0 * radius):
+    # |ξ_r − start| ≤ 2r, and v_r, v̇_r, v̈_r are r ω, r ω², r ω³ (ω = v / r) as the kernel computes
+    # them (reference._circle, in float64: ω³ may overflow where v ω² would not); the heading's
+    # rotation adds two components, so 3× each must still be a float
+    with np.errstate(over="ignore"):
+        r = np.float64(radius)
+        w = np.float64(speed) / r
+        terms = (r, r * w, r * w * w, r * w ** 3)
+        finite = all(math.isfinite(3.0 * float(x)) for x in terms) and \
+            math.isfinite(float(np.max(np.abs(origin))) + 3.0 * radius)
+    if not finite:
         raise m.error("radius", f"= {radius:g} m at {speed:g} m/s from start {[float(x) for x in origin]}: the "
                                 "circle's extent, speed, acceleration or jerk is beyond the float range")
     reference = CircleReference(

@@ -24,7 +24,6 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
@@ -359,8 +358,6 @@ def numeric_circles(draw):
     return {"mission": mission}, changes
 
 
-@pytest.mark.xfail(strict=True, reason="bug: radius 1e-100 m at 565 m/s loads: the check's v ω² is finite, the "
-                                       "kernel's r ω³ is not")
 @budget(ci=200)
 @given(m=mutations(TRAJECTORY, TRAJECTORY_KEYS) | numeric_circles(), t=st.floats(-1e6, 1e6))
 @example(m=({"mission": {**TRAJECTORY["mission"], "radius": 1e-100, "speed": 565.0}},
