@@ -1,4 +1,8 @@
-"""Scenario files (config/scenarios/*.toml): initial state, ocean current and duration."""
+"""Scenario files (config/scenarios/*.toml): initial state, ocean current and duration.
+
+The current is `kind = "constant"` (`velocity`, m/s NED) or `kind = "step"`: `velocity` until
+`step_time` (s of simulated time), `step_velocity` from then on — a disturbance that arrives
+after the controller has converged (docs/sim-link.md, "Scenarios")."""
 
 from __future__ import annotations
 
@@ -27,10 +31,22 @@ class Current:
 
 
 @dataclass(frozen=True)
+class StepCurrent(Current):
+    """`velocity` until `step_time` (s), `step_velocity` (m/s NED) from then on."""
+
+    step_time: float = 0.0
+    step_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def velocity_at(self, t: float) -> np.ndarray:
+        return self.step_velocity if t >= self.step_time else self.velocity
+
+
+@dataclass(frozen=True)
 class ReferenceSpec:
     kind: str = "circle"
     radius: float = 20.0
     speed: float = 1.0
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)   # m, NED point of the circle at t = 0
 
 
 @dataclass(frozen=True)
@@ -61,7 +77,12 @@ def load_scenario(file: str | Path = DEFAULT_SCENARIO) -> Scenario:
     cur = root.table("current")
     ref = root.table("reference", required=False)
     roll, pitch, yaw = (math.radians(a) for a in init.vector("euler_deg"))
-    kind = cur.string("kind", "constant", choices=("constant",))
+    kind = cur.string("kind", "constant", choices=("constant", "step"))
+    if kind == "step":
+        current = StepCurrent(cur.vector("velocity"), step_time=cur.number("step_time", nonneg=True),
+                              step_velocity=cur.vector("step_velocity"))
+    else:
+        current = Current(cur.vector("velocity"))
     scenario = Scenario(
         name=root.string("name", Path(file).stem),
         duration=root.number("duration", positive=True),
@@ -69,11 +90,12 @@ def load_scenario(file: str | Path = DEFAULT_SCENARIO) -> Scenario:
         v0=init.vector("velocity"),
         q0=euler_to_quat(roll, pitch, yaw),
         Omega0=init.vector("rates"),
-        current=Current(cur.vector("velocity")) if kind == "constant" else None,
+        current=current,
         reference=ReferenceSpec(
             kind=ref.string("kind", "circle", choices=("circle",)),
             radius=ref.number("radius", 20.0, positive=True),
             speed=ref.number("speed", 1.0, positive=True),
+            start=tuple(float(v) for v in ref.vector("start", default=[0.0, 0.0, 0.0])),
         ),
         source=str(file),
     )

@@ -71,7 +71,7 @@ class RunRecord:
 
 def reference_for(scenario: Scenario) -> Reference:
     spec = scenario.reference
-    return CircleReference(radius=spec.radius, speed=spec.speed)
+    return CircleReference(radius=spec.radius, speed=spec.speed, origin=spec.start)
 
 
 class Controller(Protocol):

@@ -70,3 +70,26 @@ def test_scenario_typo_is_named(tmp_path):
     f.write_text((SCENARIO_DIR / "paper.toml").read_text().replace("rates =", "rate ="))
     with pytest.raises(ConfigError, match="missing key initial.rates"):
         load_scenario(f)
+
+
+def test_every_shipped_scenario_loads():
+    names = {f.stem: load_scenario(f) for f in SCENARIO_DIR.glob("*.toml")}
+    assert {"paper", "calm", "downwelling", "current_step"} <= set(names), sorted(names)
+
+
+def test_a_step_current_changes_at_its_time():
+    s = load_scenario(SCENARIO_DIR / "current_step.toml")
+    assert np.array_equal(s.current.velocity_at(0.0), [0.0, 0.0, 0.0])
+    assert np.array_equal(s.current.velocity_at(14.99), [0.0, 0.0, 0.0])
+    assert np.array_equal(s.current.velocity_at(15.0), [0.0, 3.0, 0.0]), "the step is in force from step_time on"
+    assert s.reference.start == (0.0, 0.0, 10.0) and np.array_equal(s.xi0, [0.0, 0.0, 10.0])
+
+
+def test_a_step_current_needs_its_keys(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text((SCENARIO_DIR / "current_step.toml").read_text().replace("step_time =", "step_tim ="))
+    with pytest.raises(ConfigError, match="missing key current.step_time"):
+        load_scenario(f)
+    f.write_text((SCENARIO_DIR / "paper.toml").read_text().replace('kind = "constant"', 'kind = "gusty"'))
+    with pytest.raises(ConfigError, match="current.kind"):
+        load_scenario(f)

@@ -1,0 +1,44 @@
+"""Model tier: the scenarios that provoke the failsafes do what their files say, flown by the
+default controller in the offline loop (the per-frame code of the autopilot, no supervisor):
+the downwelling overwhelms the vehicle's depth keeping, the current step sweeps a vehicle that
+was on its track off it. tests/sitl/test_failsafes.py flies them with the failsafes on."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from autopilot.config import load_autopilot_config
+from autopilot.config.profiles import load_profiles
+from auv_tools.offline.closed_loop import reference_for, run_closed_loop
+from simulator.scenario import SCENARIO_DIR, load_scenario
+from simulator.vehicle import load_vehicle
+
+CONFIG = load_autopilot_config()
+
+
+def _fly(name: str, duration: float):
+    scenario = load_scenario(SCENARIO_DIR / f"{name}.toml")
+    controller = load_profiles().controller_for(CONFIG)
+    return run_closed_loop(controller, load_vehicle(), scenario, duration=duration,
+                           reference=reference_for(scenario))
+
+
+def _at(rec, t: float) -> int:
+    return int(np.searchsorted(rec.t, t))
+
+
+def test_the_downwelling_sinks_the_vehicle_below_any_track_it_flies():
+    rec = _fly("downwelling", 30.0)
+    depth = rec.xi[:, 2]
+    assert abs(depth[0] - 10.0) < 1e-6 and rec.err[0] < 1e-6, "the vehicle starts on its 10 m track"
+    assert depth[_at(rec, 10.0)] > 20.0, f"depth at 10 s: {depth[_at(rec, 10.0)]:.1f} m, wanted below 20 m"
+    assert depth[-1] > depth[_at(rec, 10.0)] + 3.0, \
+        f"the vehicle should go on sinking: {depth[_at(rec, 10.0)]:.1f} m at 10 s, {depth[-1]:.1f} m at 30 s"
+
+
+def test_the_current_step_sweeps_a_tracking_vehicle_off_its_track():
+    rec = _fly("current_step", 25.0)
+    before = rec.err[(rec.t >= 5.0) & (rec.t < 15.0)]
+    assert before.max() < 0.5, f"before the step the vehicle tracks: |xi~| up to {before.max():.2f} m"
+    after = rec.err[_at(rec, 20.0)]
+    assert after > before.min() + 5.0, f"|xi~| {after:.2f} m 5 s after the step, wanted 5 m more than before"
