@@ -10,6 +10,7 @@ named (autopilot.config_io).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -17,8 +18,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from autopilot.config.schema import (AUTOPILOT_SECTIONS, CONFIG_PROFILE_DEFAULT, CONTROLLER_SECTIONS,
-                                     GCS_LOSS_ACTIONS, PARAM, PROFILES, SECTION, STREAMS, VECTOR, Tables, check_value,
-                                     read_values)
+                                     GCS_LOSS_ACTIONS, LIMIT_ACTIONS, PARAM, PROFILES, SECTION, STREAMS, VECTOR, Tables,
+                                     check_value, read_values)
 from autopilot.config_io import ConfigError, Table
 from autopilot.control.join import JoinParams
 from autopilot.control.params import (DERIVATIVE_MODES, ControlModel, ControllerParams, DerivativeOptions,
@@ -27,7 +28,7 @@ from autopilot.guidance.envelope import Envelope
 
 __all__ = ["AutopilotConfig", "ConfigError", "CONFIG_DIR", "CONFIG_PROFILE_DEFAULT", "CONTROLLER_KEYS",
            "DEFAULT_AUTOPILOT", "DEFAULT_GCS", "DEFAULT_GEODETIC", "Failsafes", "GCS_LOSS_ACTIONS", "GcsConfig",
-           "Geodetic", "PROFILES", "Rates", "RuleError", "STREAMS", "build_config", "controller_params",
+           "Geodetic", "LIMIT_ACTIONS", "PROFILES", "Rates", "RuleError", "STREAMS", "build_config", "controller_params",
            "load_autopilot_config", "read_config_values"]
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
@@ -44,10 +45,28 @@ class Rates:
         return 1.0 / self.control_hz
 
 
+def _default(key: str) -> Any:
+    return PARAM[key].default
+
+
 @dataclass(frozen=True)
 class Failsafes:
+    """[failsafe]: the timeouts and the vehicle's limits (docs/autopilot.md, "Failsafes and
+    recovery"), SI (the roll limit in rad; the file and MAVLink say degrees). A limit of 0 is off."""
+
     stale_state_timeout: float   # s on the clock in use: no fresh state → zero thrust and torque
     link_timeout: float          # s wall clock: no frame at all → link lost
+    depth_max: float = _default("failsafe.depth_max")        # m: deeper → depth failsafe
+    depth_min: float = _default("failsafe.depth_min")        # m: shallower while a dive is commanded → depth
+    dive_margin: float = _default("failsafe.dive_margin")    # m: a dive = the reference below depth_min + this
+    depth_action: str = _default("failsafe.depth_action")    # one of LIMIT_ACTIONS
+    range_max: float = _default("failsafe.range_max")        # m, horizontal from home: beyond → range failsafe
+    range_action: str = _default("failsafe.range_action")
+    roll_max: float = math.radians(_default("failsafe.roll_max_deg"))   # rad: |φ| beyond → loss of control
+    xi_growth: float = _default("failsafe.xi_growth")        # m: |ξ̃| above its least since tracked by this → loss
+    xi_tracked: float = _default("failsafe.xi_tracked")      # m: the track is reached below this ...
+    xi_dwell: float = _default("failsafe.xi_dwell")          # s: ... for this long
+    loc_action: str = _default("failsafe.loc_action")
 
 
 @dataclass(frozen=True)
@@ -65,10 +84,6 @@ class GcsConfig:
     loss_action: str                  # one of GCS_LOSS_ACTIONS
     rates: dict[str, float]           # Hz of vehicle time per stream of STREAMS (0: off until requested)
     max_cycle_hz: float = 50.0        # telemetry cycles per wall second and link, at most
-
-
-def _default(key: str) -> Any:
-    return PARAM[key].default
 
 
 DEFAULT_GEODETIC = Geodetic(_default("geodetic.origin_lat_deg"), _default("geodetic.origin_lon_deg"),
@@ -145,10 +160,14 @@ def build_config(v: Mapping[str, Any], source: str) -> AutopilotConfig:
     ratio = rates.inner_hz / rates.control_hz
     if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
         raise RuleError("rates.inner_hz", f"must be an integer multiple of control_hz ({rates.control_hz:g})")
-    failsafes = Failsafes(**_fields(v, "failsafe"))
+    fs = _fields(v, "failsafe")
+    fs["roll_max"] = math.radians(fs.pop("roll_max_deg"))
+    failsafes = Failsafes(**fs)
     if failsafes.stale_state_timeout < 2.0 / rates.control_hz:
         raise RuleError("failsafe.stale_state_timeout",
                         f"must cover at least two control periods ({2.0 / rates.control_hz:g} s)")
+    if failsafes.depth_max > 0 and failsafes.depth_min >= failsafes.depth_max:
+        raise RuleError("failsafe.depth_min", f"must be below depth_max ({failsafes.depth_max:g} m)")
     try:
         mission = Envelope(**_fields(v, "mission"))
     except ValueError as exc:

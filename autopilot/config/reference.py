@@ -46,6 +46,7 @@ passes silently), then the rules that tie several keys together:
   body (first entry below the second, so m12 < 0);
 - `rates.inner_hz` is an integer multiple of `rates.control_hz`;
 - `failsafe.stale_state_timeout` covers at least two control periods (2 / `control_hz`);
+- `failsafe.depth_min` is below `failsafe.depth_max` (when the depth limit is on);
 - `[mission]` is a valid envelope (autopilot.guidance.envelope): `min_depth_m < max_depth_m`,
   `min_speed <= cruise_speed <= max_speed` and `min_speed <= max_speed · cos(max_climb_angle_deg)`
   (every climb within the limit can be flown: climbs are flown slower so |v_r| <= max_speed).

@@ -31,6 +31,9 @@ CONFIG_PROFILE_DEFAULT = "tuned"
 """[controller] profile when the key is absent: the most accurate profile, proven robust
 (docs/controller.md, "Comparison of profiles")."""
 GCS_LOSS_ACTIONS = ("continue", "loiter", "surface")
+LIMIT_ACTIONS = ("continue", "loiter", "surface", "rtl")
+"""What a depth, range or loss-of-control failsafe does (FS_DEPTH_ACT, FS_RANGE_ACT, FS_LOC_ACT):
+the numbers of FS_GCS_ACT, and rtl (run home and loiter there, shown as LOITER)."""
 STREAMS = ("sys_status", "attitude", "attitude_quaternion", "local_position_ned", "global_position_int",
            "gps_global_origin", "home_position", "position_target_local_ned", "actuator_output_status",
            "named_value_float", "mission_current", "extended_sys_state", "nav_controller_output")
@@ -287,12 +290,42 @@ SECTIONS: tuple[Section, ...] = (
     section("rates", "autopilot", "Loop rates.",
             num("control_hz", "outer loop (zero-order hold between ticks)", 100.0, Range(1.0, 2000.0), "Hz"),
             num("inner_hz", "inner loop, an integer multiple of control_hz", 100.0, Range(1.0, 2000.0), "Hz")),
-    section("failsafe", "autopilot", "Failsafe timeouts (docs/autopilot.md, \"Clocks and timeouts\").",
+    section("failsafe", "autopilot", "Failsafe timeouts (docs/autopilot.md, \"Clocks and timeouts\") and the "
+                                     "vehicle's limits: depth, range, loss of control (docs/autopilot.md, "
+                                     "\"Failsafes and recovery\").",
             num("stale_state_timeout", "no fresh vehicle state for this long (clock in use) -> zero output, "
                                        "then SURFACE; at least two control periods", 0.25, Range(0.01, 10.0),
                 "s", mavlink="FS_STALE_TMO", mav_index=27),
             num("link_timeout", "no frame at all from the vehicle for this long (wall clock) -> link lost",
-                1.0, Range(0.05, 60.0), "s", mavlink="FS_LINK_TMO", mav_index=28)),
+                1.0, Range(0.05, 60.0), "s", mavlink="FS_LINK_TMO", mav_index=28),
+            num("depth_max", "deeper than this -> the depth failsafe (depth_action); mission items deeper are "
+                             "refused, arming below it too; 0 = off", 60.0, Range(0.0, 11000.0), "m",
+                mavlink="FS_DEPTH_MAX", mav_index=33),
+            num("depth_min", "shallower than this while a dive is commanded (the reference deeper than "
+                             "depth_min + dive_margin) -> the depth failsafe; 0 = off", 0.5, Range(0.0, 1000.0), "m",
+                mavlink="FS_DEPTH_MIN", mav_index=34),
+            num("dive_margin", "how much deeper than depth_min the reference must be for a dive to count as "
+                               "commanded", 1.0, Range(0.0, 100.0), "m", mavlink="FS_DEPTH_MRG", mav_index=35),
+            choice("depth_action", "on the depth failsafe", LIMIT_ACTIONS, "surface", mavlink="FS_DEPTH_ACT",
+                   mav_index=36),
+            num("range_max", "horizontal distance from home beyond which -> the range failsafe (range_action); "
+                             "mission items and GUIDED positions beyond are refused; 0 = off", 1000.0,
+                Range(0.0, 100000.0), "m", mavlink="FS_RANGE_MAX", mav_index=37),
+            choice("range_action", "on the range failsafe", LIMIT_ACTIONS, "surface", mavlink="FS_RANGE_ACT",
+                   mav_index=38),
+            num("roll_max_deg", "|roll| beyond this (judged within 60 deg of level pitch, where roll is "
+                                "defined) -> loss of control; 0 = off", 45.0, Range(0.0, 180.0), "deg",
+                mavlink="FS_ROLL_MAX", mav_index=39),
+            num("xi_growth", "|xi~| more than this above its least value since the track was reached -> loss "
+                             "of control; 0 = off", 5.0, Range(0.0, 1000.0), "m", mavlink="FS_XI_GROW",
+                mav_index=40),
+            num("xi_tracked", "the track is reached once |xi~| stays below this for xi_dwell (again after "
+                              "every new reference)", 1.0, Range(0.01, 100.0), "m", mavlink="FS_XI_TRACK",
+                mav_index=41),
+            num("xi_dwell", "how long |xi~| must stay below xi_tracked (vehicle time)", 10.0, Range(0.0, 600.0),
+                "s", mavlink="FS_XI_DWELL", mav_index=42),
+            choice("loc_action", "on loss of control", LIMIT_ACTIONS, "surface", mavlink="FS_LOC_ACT",
+                   mav_index=43)),
     section("geodetic", "autopilot", "WGS-84 origin of the local NED frame, for GLOBAL_POSITION_INT, "
                                      "GPS_GLOBAL_ORIGIN and HOME_POSITION (altitude = origin_alt_m - depth).",
             num("origin_lat_deg", "latitude of the NED origin", 0.0, Range(-90.0, 90.0), "deg"),

@@ -56,11 +56,26 @@ def test_mavlink_parameters_are_todays_contract_in_todays_order():
                      "CTL_KI_Z", "CTL_ETA", "CTL_KU", "CTL_EPS", "CTL_KLAMBDA", "INT_IDD_MAX", "INT_DELTA",
                      "INT_KPI", "INT_KVI", "INR_K1_X", "INR_K1_Y", "INR_K1_Z", "INR_K2_X", "INR_K2_Y", "INR_K2_Z",
                      "DRV_TAU", "LIM_THRUST", "LIM_TORQUE_X", "LIM_TORQUE_Y", "LIM_TORQUE_Z", "FS_STALE_TMO",
-                     "FS_LINK_TMO", "FS_GCS_TMO", "FS_GCS_ACT", "MIS_END_ACT", "CTL_PROFILE"]
+                     "FS_LINK_TMO", "FS_GCS_TMO", "FS_GCS_ACT", "MIS_END_ACT", "CTL_PROFILE", "FS_DEPTH_MAX",
+                     "FS_DEPTH_MIN", "FS_DEPTH_MRG", "FS_DEPTH_ACT", "FS_RANGE_MAX", "FS_RANGE_ACT", "FS_ROLL_MAX",
+                     "FS_XI_GROW", "FS_XI_TRACK", "FS_XI_DWELL", "FS_LOC_ACT"]
     keys = {p.name: (p.key, p.index) for p in PARAMS}
     assert keys["CTL_KP1"] == ("gains.k_p1", None) and keys["CTL_KXI_Z"] == ("gains.K_xi", 2)
     assert keys["DRV_TAU"] == ("derivatives.filter_tau", None) and keys["FS_GCS_TMO"] == ("gcs.heartbeat_timeout", None)
     assert keys["MIS_END_ACT"] == ("mission.end_action", None) and keys["CTL_PROFILE"] == ("controller.profile", None)
+    assert keys["FS_ROLL_MAX"] == ("failsafe.roll_max_deg", None) and keys["FS_LOC_ACT"] == ("failsafe.loc_action", None)
+
+
+def test_the_limits_are_si_inside_and_their_rule_is_checked():
+    config = load_autopilot_config()
+    assert config.values["failsafe.roll_max_deg"] == 45.0, "the file and MAVLink say degrees"
+    assert config.failsafes.roll_max == pytest.approx(np.radians(45.0)), "the typed config says radians"
+    tight = config.with_values({"failsafe.roll_max_deg": 30.0, "failsafe.depth_max": 20.0})
+    assert tight.failsafes.roll_max == pytest.approx(np.radians(30.0)) and tight.failsafes.depth_max == 20.0
+    with pytest.raises(ConfigError, match=r"failsafe\.depth_min must be below depth_max \(20 m\)"):
+        tight.with_values({"failsafe.depth_min": 25.0})
+    assert config.with_values({"failsafe.depth_max": 0.0, "failsafe.depth_min": 25.0}).failsafes.depth_max == 0.0, \
+        "with the depth limit off, depth_min is free"
 
 
 def test_one_range_per_parameter_for_toml_and_mavlink():
