@@ -13,6 +13,24 @@ END_ACTIONS = ("loiter", "surface", "rtl")
 
 
 @dataclass(frozen=True)
+class Fence:
+    """The vehicle's hard limits as they bound missions and GUIDED targets ([failsafe]
+    depth_max, range_max; the failsafes of autopilot.vehicle.limits trip beyond them): no
+    point deeper than `depth_max` m, none farther than `range_max` m horizontally from `home`
+    (north, east; None before home is known: not checked). A limit of 0 is off."""
+
+    depth_max: float = 0.0
+    range_max: float = 0.0
+    home: tuple[float, float] | None = None
+
+    def range_of(self, point) -> float | None:
+        """Horizontal distance (m) of NED `point` from home; None when home is unknown."""
+        if self.home is None:
+            return None
+        return math.hypot(float(point[0]) - self.home[0], float(point[1]) - self.home[1])
+
+
+@dataclass(frozen=True)
 class Envelope:
     """What missions and the references built from them must respect (SI; depths positive down).
 
@@ -38,6 +56,7 @@ class Envelope:
     speed_change_accel: float = 0.05      # m/s², mean |u̇| of a speed change
     end_action: str = "loiter"            # after the last item: loiter | surface | rtl
     max_items: int = 500
+    fence: Fence | None = None            # the vehicle's limits around home (the supervisor's; None: none)
 
     def __post_init__(self):
         problems = []

@@ -4,6 +4,11 @@
 `result` is the MAV_MISSION_RESULT for the MISSION_ACK and `message` names the item and the
 problem (sent as STATUSTEXT). The geometric rules are sufficient conditions for the planner
 (autopilot.guidance) to join every pair of items whatever the vehicle's heading.
+
+With the envelope's `fence` (the vehicle's depth limit and range fence around home, the
+supervisor's), no item may lie deeper than FS_DEPTH_MAX or, with its loiter circle, farther
+than FS_RANGE_MAX from home: refused before flight, at upload and again when AUTO starts
+(`fence_problem`, `mission_fence_problem`), since home and the limits may change in between.
 """
 
 from __future__ import annotations
@@ -13,7 +18,8 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from autopilot.guidance.envelope import Envelope
+from autopilot.config.schema import PARAM
+from autopilot.guidance.envelope import Envelope, Fence
 from autopilot.mission.items import (GLOBAL_FRAMES, POSITION_FRAMES, SUPPORTED_COMMANDS,
                                      GeodeticOrigin, Mission, MissionItem, command_name, frame_name,
                                      item_position_ned, mavlink2)
@@ -115,11 +121,55 @@ def _check_item(item: MissionItem, env: Envelope, origin: GeodeticOrigin | None)
     if not env.min_depth_m <= depth <= env.max_depth_m:
         raise _Reject(R.MAV_MISSION_INVALID_PARAM7, item.seq,
                       f"depth {depth:.2f} m is outside the envelope [{env.min_depth_m:g}, {env.max_depth_m:g}] m")
-    reach = math.hypot(p[0], p[1]) + (loiter_radius(item, env) if c != R.MAV_CMD_NAV_WAYPOINT else 0.0)
+    circle = loiter_radius(item, env) if c != R.MAV_CMD_NAV_WAYPOINT else 0.0
+    reach = math.hypot(p[0], p[1]) + circle
     if reach > env.max_range_m:
         raise _Reject(R.MAV_MISSION_INVALID_PARAM5_X, item.seq,
                       f"{reach:.1f} m from the origin, beyond the maximum range {env.max_range_m:g} m")
+    if env.fence is not None:
+        problem = _fence(p, env.fence, circle)
+        if problem is not None:
+            code, text = problem
+            raise _Reject(code, item.seq, text)
     return p
+
+
+_DEPTH_MAX, _RANGE_MAX = PARAM["failsafe.depth_max"].mavlink, PARAM["failsafe.range_max"].mavlink
+
+
+def _fence(p, fence: Fence, reach: float = 0.0) -> tuple[int, str] | None:
+    """(MAV_MISSION_RESULT, sentence) when NED point `p`, with a circle of `reach` m around it,
+    leaves the fence; None inside."""
+    if fence.depth_max > 0 and p[2] > fence.depth_max:
+        return (R.MAV_MISSION_INVALID_PARAM7,
+                f"depth {p[2]:.2f} m is deeper than the depth limit {_DEPTH_MAX} {fence.depth_max:g} m")
+    distance = fence.range_of(p)
+    if fence.range_max > 0 and distance is not None and distance + reach > fence.range_max:
+        what = f"{distance + reach:.1f} m from home" + (f" with its {reach:g} m circle" if reach else "")
+        return R.MAV_MISSION_INVALID_PARAM5_X, f"{what}, beyond the range fence {_RANGE_MAX} {fence.range_max:g} m"
+    return None
+
+
+def fence_problem(p, fence: Fence | None, reach: float = 0.0) -> str | None:
+    """Why NED point `p` (a GUIDED target, with `reach` m around it) leaves the fence, or None."""
+    problem = _fence(p, fence, reach) if fence is not None else None
+    return problem[1] if problem is not None else None
+
+
+def mission_fence_problem(mission: Sequence[MissionItem], env: Envelope,
+                          origin: GeodeticOrigin | None = None) -> str | None:
+    """The first item of an accepted mission that leaves `env.fence` (home or the limits may
+    have moved since it was accepted), as "item N: ..."; None when all are inside."""
+    if env.fence is None:
+        return None
+    for item in mission:
+        if not item.has_position:
+            continue
+        circle = loiter_radius(item, env) if item.command != R.MAV_CMD_NAV_WAYPOINT else 0.0
+        problem = _fence(item_position_ned(item, origin), env.fence, circle)
+        if problem is not None:
+            return f"item {item.seq}: {problem[1]}"
+    return None
 
 
 def _check_pair(prev: MissionItem, p0: np.ndarray, item: MissionItem, p1: np.ndarray, env: Envelope):

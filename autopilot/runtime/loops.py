@@ -70,7 +70,7 @@ class ControlLoops:
         row[_R.torque] = r.command.torque
         row[_R.flags] = r.command.flags
         row[_R.active] = float(self.core.active)
-        row[_R.failsafe] = FAILSAFE_CODES[self.core.failsafe.value]
+        row[_R.failsafe] = FAILSAFE_CODES[self.supervisor.failsafe_name]
         stats = self.scheduler.stats()[1]
         # work is wall time on either clock: in lockstep the vehicle clock stands still meanwhile
         row[_R.work_us] = (time.perf_counter() - self._work_start) * 1e6 if self._work_start is not None else 0.0

@@ -28,7 +28,7 @@ def status_line(supervisor: Supervisor, link: VehicleLink, loop_stats, ticks: in
         "torque": [round(float(v), 1) for v in r.command.torque] if r else None,
         "rate_hz": round(ticks / elapsed, 1),
         "armed": core.armed, "mode": supervisor.mode.name, "active": core.active,
-        "failsafe": core.failsafe.value,
+        "failsafe": supervisor.failsafe_name,
         "frames": link.state_input.counters.as_dict(),
         "link": link.stats,
         "loops": {s.name: {"overruns": s.overruns, "missed": s.missed,

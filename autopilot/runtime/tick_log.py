@@ -38,7 +38,10 @@ ROW = Layout([
 COLUMNS: tuple[tuple[str, str], ...] = tuple(zip(ROW.columns, ROW.units))
 """(name, unit) of each column, in file order."""
 
-FAILSAFE_CODES = {"none": 0, "stale_state": 1, "link_lost": 2, "controller": 3}
+FAILSAFE_CODES = {"none": 0, "stale_state": 1, "link_lost": 2, "controller": 3,
+                  "depth": 4, "range": 5, "loss_of_control": 6}
+"""The log's failsafe column: the output failsafe (1-3) if any, else the latest limit failsafe
+latched (4-6, autopilot.vehicle.limits), else 0 (docs/logs.md)."""
 
 
 class TickLogWriter:

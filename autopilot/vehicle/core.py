@@ -61,6 +61,7 @@ class ControlCore:
         self._ref: ReferenceSample | None = None
         self._held: ActuatorCommand | None = None     # single-rate controllers: step()'s command
         self.last_result: TickResult | None = None
+        self.reference_epoch = 0     # counts the references flown: +1 at each retarget and reset
 
     @property
     def multirate(self) -> bool:
@@ -82,6 +83,7 @@ class ControlCore:
         self._setpoint = None
         self._held = None
         self._diag = None
+        self.reference_epoch += 1    # the mission clock restarts: the reference jumps
         if self.failsafe is Failsafe.CONTROLLER:
             self.failsafe = Failsafe.NONE
 
@@ -102,6 +104,7 @@ class ControlCore:
         controller with a join manoeuvre joins the new reference from the vehicle's state."""
         self.reference = reference
         self.time_origin = self._fixed_origin = time_origin
+        self.reference_epoch += 1
         rejoin = getattr(self.controller, "rejoin", None)
         if rejoin is not None:
             self.state = rejoin(self.state)

@@ -78,7 +78,7 @@ class Trip:
 @dataclass(frozen=True)
 class Report:
     trips: tuple[Trip, ...] = ()   # limits that trip on this tick
-    ended: tuple[Limit, ...] = ()  # tripped limits whose breach ended on this tick
+    ended: tuple[Limit, ...] = ()  # tripped limits whose breach ended on this tick, the first time since the trip
 
 
 class TrackWatch:
@@ -146,6 +146,7 @@ class _State:
     tripped: bool = False          # tripped and not yet ready to trip again
     acked: bool = False            # the operator has selected a mode since the trip
     breached: bool = False         # breached at the last check
+    ended: bool = False            # its breach has ended (at least once) since the trip
     order: int = 0                 # when it tripped (the latest latched limit is shown)
 
 
@@ -167,9 +168,10 @@ class LimitMonitor:
             breached = limit in now
             if breached and not st.tripped and s.flying:
                 self._trips += 1
-                st.tripped, st.acked, st.order = True, False, self._trips
+                st.tripped, st.acked, st.ended, st.order = True, False, False, self._trips
                 trips.append(Trip(limit, now[limit]))
-            elif st.tripped and st.breached and not breached:
+            elif st.tripped and st.breached and not breached and not st.ended:
+                st.ended = True
                 ended.append(limit)
             if st.tripped and st.acked and not breached:
                 st.tripped = False

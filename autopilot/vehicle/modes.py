@@ -48,11 +48,12 @@ class EndAction(enum.Enum):
 
 
 class FailsafeAction(enum.Enum):
-    """What a failsafe (e.g. GCS heartbeat lost) makes the vehicle do."""
+    """What a failsafe (GCS heartbeat lost, a limit) makes the vehicle do."""
 
     CONTINUE = "continue"   # an event, nothing else: AUVs fly their missions without a link
     LOITER = "loiter"
     SURFACE = "surface"
+    RTL = "rtl"             # run home and loiter there, shown as LOITER (the limits' actions)
 
 
 # From → the modes an operator may request (the same mode is always accepted as a no-op).
@@ -145,15 +146,17 @@ class ModeMachine:
         self.mode = Mode.LOITER
         return Decision(True, self.mode, "mission cannot be flown from here")
 
-    def failsafe(self, why: str, action: FailsafeAction) -> Decision:
-        """A failsafe fires: CONTINUE changes nothing; LOITER/SURFACE take over a flying mode and
-        latch until `clear_failsafe`. A disarmed (STANDBY) vehicle stays where it is."""
+    def failsafe(self, why: str, action: FailsafeAction, *, hold: bool = True) -> Decision:
+        """A failsafe fires: CONTINUE changes nothing; LOITER/SURFACE (RTL shows as LOITER) take
+        over a flying mode and, with `hold`, latch until `clear_failsafe` (the limits keep their
+        own latch: autopilot.vehicle.limits). A disarmed (STANDBY) vehicle stays where it is."""
         if action is FailsafeAction.CONTINUE or not self.mode.flying:
             return Decision(False, self.mode, why)
         target = Mode.SURFACE if action is FailsafeAction.SURFACE else Mode.LOITER
         if self.mode is Mode.SURFACE and target is Mode.LOITER:
             target = Mode.SURFACE                     # never go back down for a milder failsafe
-        self.failsafe_hold = why
+        if hold:
+            self.failsafe_hold = why
         changed = target is not self.mode
         self.mode = target
         return Decision(changed, self.mode, why)

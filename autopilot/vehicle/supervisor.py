@@ -12,33 +12,45 @@ Failsafes (docs/gcs.md, "Failsafes"):
   gap in the vehicle's time stamps) and link lost (no frame at all for `link_timeout`, wall
   clock): zero output, mode SURFACE latched; flown once fresh state is back;
 - a non-finite controller command: zero output, disarmed;
-- GCS heartbeat lost: the configured action (continue, loiter, surface).
+- GCS heartbeat lost: the configured action (continue, loiter, surface);
+- the vehicle's limits (autopilot.vehicle.limits: depth, range from home, loss of control),
+  checked after every control tick: the configured action (continue, loiter, surface, rtl),
+  latched until the operator selects a mode; while the breach lasts only LOITER, SURFACE
+  and STANDBY may be selected. Missions and GUIDED targets beyond the depth limit or the
+  range fence are refused before they are flown.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Callable, Protocol
 
 import numpy as np
 
 from autopilot.config import AutopilotConfig
+from autopilot.config.schema import PARAM
 from autopilot.control.conditions import check_gain_conditions, max_admissible_speed
 from autopilot.control.params import ControllerParams
 from autopilot.frames import StateFrame
 from autopilot.geometry import quat_to_euler
-from autopilot.guidance import Envelope, PlanError, guided_to, guided_velocity, loiter_at, surface_from
+from autopilot.guidance import Envelope, Fence, PlanError, guided_to, guided_velocity, loiter_at, surface_from
 from autopilot.mission.items import GeodeticOrigin
 from autopilot.mission.progress import ProgressEvent, ProgressKind
 from autopilot.mission.runner import MissionRunner
 from autopilot.mission.trajectory_file import TrajectoryMission
+from autopilot.mission.validation import fence_problem, mission_fence_problem
 from autopilot.requests import (Arm, ChangeSpeed, Disarm, Event, GuidedPosition, GuidedVelocity, Outcome, Request,
                                 ReturnToLaunch, SetMode, StartMission)
 from autopilot.vehicle.core import ControlCore, Failsafe
-from autopilot.vehicle.modes import Decision, EndAction, FailsafeAction, Mode, ModeMachine
+from autopilot.vehicle.limits import Limit, LimitMonitor, Sample
+from autopilot.vehicle.modes import FAILSAFE_EXITS, Decision, EndAction, FailsafeAction, Mode, ModeMachine
 
 Emit = Callable[[Event | ProgressEvent], None]
 ControllerFor = Callable[[AutopilotConfig], object]
+LIMIT_EXITS = FAILSAFE_EXITS | {Mode.SURFACE}
+"""What the operator may select while a limit's breach lasts (surfacing is always allowed)."""
+_ACTION_KEY = {Limit.DEPTH: "depth_action", Limit.RANGE: "range_action", Limit.LOSS_OF_CONTROL: "loc_action"}
 
 
 class VehicleView(Protocol):
@@ -72,6 +84,7 @@ class Supervisor:
         self._goto: np.ndarray | None = None    # where the reference runs to (GUIDED position, RTL home)
         self._arm_pending = arm_at_start
         self._last_failsafe = Failsafe.NONE
+        self.limits = LimitMonitor(config.failsafes)
         runner.on_change = self._on_mission_change
         core.retarget(None, None)
 
@@ -87,7 +100,17 @@ class Supervisor:
     @property
     def critical(self) -> bool:
         """A failsafe is active (HEARTBEAT MAV_STATE_CRITICAL)."""
-        return self.core.failsafe is not Failsafe.NONE or self.modes.failsafe_hold is not None
+        return (self.core.failsafe is not Failsafe.NONE or self.modes.failsafe_hold is not None
+                or bool(self.limits.latched) or bool(self.limits.holding))
+
+    @property
+    def failsafe_name(self) -> str:
+        """The failsafe the status line and the log show: the output failsafe (stale_state,
+        link_lost, controller) if any, else the latest limit latched, else "none"."""
+        if self.core.failsafe is not Failsafe.NONE:
+            return self.core.failsafe.value
+        latched = self.limits.latched
+        return latched[-1].value if latched else "none"
 
     @property
     def origin(self) -> GeodeticOrigin:
@@ -101,9 +124,13 @@ class Supervisor:
         return params if isinstance(params, ControllerParams) else None
 
     def envelope(self) -> Envelope:
-        """The mission envelope, its speed capped by what (38) admits for the controller flown."""
+        """The mission envelope, its speed capped by what (38) admits for the controller flown,
+        bounded by the vehicle's depth limit and range fence around home."""
         params = self.law_params()
-        return self.config.mission.limited_by(max_admissible_speed(params)) if params else self.config.mission
+        env = self.config.mission.limited_by(max_admissible_speed(params)) if params else self.config.mission
+        fs = self.config.failsafes
+        home = (float(self.home_ned[0]), float(self.home_ned[1])) if self.home_ned is not None else None
+        return replace(env, fence=Fence(depth_max=fs.depth_max, range_max=fs.range_max, home=home))
 
     def mission_valid(self) -> bool:
         return bool(self.runner.items) or self.trajectory is not None
@@ -155,6 +182,10 @@ class Supervisor:
         params = self.law_params()
         if speed is not None and params is not None:
             problems += [f"{v.message} ({speed:g} m/s)" for v in check_gain_conditions(params, speed)]
+        depth_max = self.config.failsafes.depth_max
+        if not stale and depth_max > 0 and self.view.frame.xi[2] > depth_max:
+            problems.append(f"{self.view.frame.xi[2]:.2f} m deep, beyond {PARAM['failsafe.depth_max'].mavlink} "
+                            f"{depth_max:g} m")
         decision = self.modes.arm(problems)
         if not decision.accepted:
             return Outcome.refused(f"Arm refused: {decision.reason}")
@@ -162,6 +193,7 @@ class Supervisor:
             self.core.reset()
             self.core.arm()
             self.core.retarget(None, None)
+            self.limits.reset()
             self.home_ned = np.array(self.view.frame.xi, dtype=float)
             self._event("armed (STANDBY): set a mode or start the mission")
         return Outcome.ok()
@@ -171,14 +203,21 @@ class Supervisor:
         self.modes.disarm()
         self.core.disarm()
         self.core.retarget(None, None)
+        self.limits.reset()
         if was:
             self._event("disarmed")
         return Outcome.ok()
 
     def set_mode(self, mode: Mode) -> Outcome:
+        """The operator selects a mode; accepted (the same mode included), it acknowledges the
+        limit failsafes latched (autopilot.vehicle.limits)."""
         before = self.modes.mode
         if mode.flying and self.view.frame is None:
             return Outcome.refused(f"Mode refused: {mode.name} needs a vehicle state")
+        holding = self.limits.holding
+        if holding and mode is not before and mode not in LIMIT_EXITS:
+            return Outcome.refused(f"Mode refused: failsafe active ({', '.join(h.value for h in holding)}): "
+                                   f"only {', '.join(m.name for m in sorted(LIMIT_EXITS))}")
         decision = self.modes.check(mode, self.mission_valid())
         if not decision.accepted:
             return Outcome.refused(f"Mode refused: {decision.reason}")
@@ -188,6 +227,7 @@ class Supervisor:
                 return Outcome.refused(f"Mode refused: {problem}")
             self.modes.enter(decision)
             self._event(f"mode {before.name} -> {decision.mode.name}")
+        self.limits.acknowledge()
         return Outcome.ok()
 
     def mission_start(self, first: int) -> Outcome:
@@ -197,13 +237,17 @@ class Supervisor:
         if not self.mission_valid():
             return Outcome.refused("Mode refused: no mission to start")
         if self.modes.mode is Mode.AUTO and self.runner.flying_from(first):
+            self.limits.acknowledge()
             return Outcome.ok()
         problem = self.runner.select(first)
         if problem:
             return Outcome.refused(f"Mission start refused: {problem}")
         if self.modes.mode is Mode.AUTO:
             problem = self._fly(Mode.AUTO)
-            return Outcome.refused(f"Mission start refused: {problem}") if problem else Outcome.ok()
+            if problem:
+                return Outcome.refused(f"Mission start refused: {problem}")
+            self.limits.acknowledge()
+            return Outcome.ok()
         return self.set_mode(Mode.AUTO)
 
     def change_speed(self, speed: float) -> Outcome:
@@ -230,11 +274,15 @@ class Supervisor:
         outcome = self.set_mode(Mode.LOITER)
         if not outcome.accepted:
             return outcome
+        self._run_home()
+        return outcome
+
+    def _run_home(self) -> None:
+        """In LOITER: the reference runs to home at its depth and loiters through it (RTL)."""
         xi, heading, t = self._pose()
         self.core.retarget(guided_to(xi, heading, self.home_ned, self.envelope(), speed=self._speed, t0=t), 0.0)
         self._goto = np.array(self.home_ned, dtype=float)
         self._event("returning to launch")
-        return outcome
 
     def guided(self, request: GuidedPosition | GuidedVelocity) -> Outcome:
         """In GUIDED: a position → run there and loiter through it; a velocity → hold that course
@@ -245,6 +293,9 @@ class Supervisor:
         env = self.envelope()
         if isinstance(request, GuidedPosition):
             target = np.asarray(request.target, dtype=float) + (xi if request.relative else 0.0)
+            outside = fence_problem(target, env.fence, env.min_turn_radius_m) if np.all(np.isfinite(target)) else None
+            if outside:
+                return Outcome.refused(f"GUIDED target refused: {outside}")
             key = ("pos", *np.round(target, 2))
             build = lambda: guided_to(xi, heading, target, env, speed=self._speed, t0=t)  # noqa: E731
         else:
@@ -270,6 +321,7 @@ class Supervisor:
         started fresh; other changes keep the controller state (same layout)."""
         old_profile = self.config.profile
         self.config = config
+        self.limits.failsafes = config.failsafes
         if config.profile != old_profile:
             self.core.set_controller(self.controller_for(config))
             self._event(f"controller profile {old_profile} -> {config.profile}")
@@ -318,7 +370,8 @@ class Supervisor:
         return False
 
     def after_tick(self) -> None:
-        """After an inner tick: a non-finite command latched the controller failsafe → disarm."""
+        """After an inner tick: a non-finite command latched the controller failsafe → disarm;
+        then the vehicle's limits, on the state and reference of that tick."""
         failsafe = self.core.failsafe
         if failsafe is Failsafe.CONTROLLER and self._last_failsafe is not Failsafe.CONTROLLER:
             self.emit(Event.critical("FAILSAFE controller produced a non-finite command: "
@@ -326,6 +379,29 @@ class Supervisor:
             self.modes.disarm()
             self.core.retarget(None, None)
         self._last_failsafe = failsafe
+        self._check_limits()
+
+    def _check_limits(self) -> None:
+        r = self.core.last_result
+        if r is None or r.state is None:
+            return
+        f = r.state
+        flying = self.core.armed and self.modes.mode.flying
+        report = self.limits.check(Sample(
+            t=f.time_usec * 1e-6, xi=np.asarray(f.xi, dtype=float), q=np.asarray(f.q, dtype=float),
+            xi_r=np.asarray(r.reference.xi, dtype=float) if r.reference is not None else None,
+            reference_epoch=self.core.reference_epoch, home=self.home_ned, flying=flying))
+        for trip in report.trips:
+            action = FailsafeAction(getattr(self.config.failsafes, _ACTION_KEY[trip.limit]))
+            self.emit(Event.critical(f"FAILSAFE {trip.limit.value}: {trip.text}; action {action.value}"))
+            self._failsafe_mode(trip.limit.value, action, hold=False)
+            if action is FailsafeAction.RTL and self.modes.mode is Mode.LOITER and self.home_ned is not None:
+                self._run_home()
+        for limit in report.ended:
+            if limit is Limit.LOSS_OF_CONTROL:
+                continue        # its new reference restarts the watch at once: nothing to tell
+            self._event(f"{limit.value} failsafe: back within the limit"
+                        + ("; select a mode to clear it" if limit in self.limits.latched else ""))
 
     def enter_failsafe(self, reason: Failsafe, why: str) -> None:
         if self.core.failsafe is not reason:
@@ -400,9 +476,9 @@ class Supervisor:
             return f"failsafe {self.core.failsafe.value} active"
         return None
 
-    def _failsafe_mode(self, why: str, action: FailsafeAction) -> Decision:
+    def _failsafe_mode(self, why: str, action: FailsafeAction, hold: bool = True) -> Decision:
         before = self.modes.mode
-        decision = self.modes.failsafe(why, action)
+        decision = self.modes.failsafe(why, action, hold=hold)
         if decision.accepted and decision.mode is not before:
             self._fly(decision.mode)
             self._event(f"mode {before.name} -> {decision.mode.name} ({why})")
@@ -428,6 +504,9 @@ class Supervisor:
         env = self.envelope()
         if mode is Mode.AUTO:
             if self.runner.items:
+                outside = mission_fence_problem(self.runner.items, env, self.runner.origin)
+                if outside:
+                    return f"the mission leaves the vehicle's limits: {outside}"
                 try:
                     reference = self.runner.plan(xi, heading, t, env, self.home_ned, self._speed)
                 except PlanError as exc:

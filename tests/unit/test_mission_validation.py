@@ -106,3 +106,31 @@ def test_envelope_limited_by_gain_conditions():
     assert e.max_speed == 0.6 and e.cruise_speed <= 0.6
     with pytest.raises(ValueError, match="cruise_speed"):
         Envelope(cruise_speed=2.0)
+
+
+def test_items_past_the_fence_around_home_are_refused_naming_item_and_limit():
+    from dataclasses import replace
+
+    from autopilot.guidance.envelope import Fence
+    from autopilot.mission.validation import mission_fence_problem
+    fenced = replace(ENV, fence=Fence(depth_max=30.0, range_max=100.0, home=(20.0, -10.0)))
+    inside = [wp(0, [60, -10, 5]), wp(1, [100, -10, 8])]          # 80 m from home
+    assert isinstance(validate(inside, fenced, ORIGIN), Ok)
+    r = validate([wp(0, [60, -10, 5]), wp(1, [130, -10, 8])], fenced, ORIGIN)
+    assert isinstance(r, Rejection) and (r.result, r.seq) == (M.MAV_MISSION_INVALID_PARAM5_X, 1), r
+    assert r.message == "item 1: 110.0 m from home, beyond the range fence FS_RANGE_MAX 100 m", r.message
+    loiter = [wp(0, [60, -10, 5]), wp(1, [100, -10, 8], command=M.MAV_CMD_NAV_LOITER_TURNS, param1=1, param3=25)]
+    r = validate(loiter, fenced, ORIGIN)
+    assert isinstance(r, Rejection) and "105.0 m from home with its 25 m circle" in r.message, r
+    r = validate([wp(0, [60, -10, 5]), wp(1, [100, -10, 40])], fenced, ORIGIN)
+    assert isinstance(r, Rejection) and (r.result, r.seq) == (M.MAV_MISSION_INVALID_PARAM7, 1), r
+    assert "depth 40.00 m is deeper than the depth limit FS_DEPTH_MAX 30 m" in r.message, r.message
+    no_home = replace(ENV, fence=Fence(depth_max=30.0, range_max=100.0, home=None))
+    assert isinstance(validate([wp(0, [60, -10, 5]), wp(1, [130, -10, 8])], no_home, ORIGIN), Ok), \
+        "before home is known the range is checked when AUTO starts"
+    off = replace(ENV, fence=Fence(depth_max=0.0, range_max=0.0, home=(20.0, -10.0)))
+    assert isinstance(validate([wp(0, [60, -10, 5]), wp(1, [530, -10, 45])], off, ORIGIN), Ok), "0 = off"
+    assert mission_fence_problem(validate(inside, ENV, ORIGIN).mission, fenced, ORIGIN) is None
+    moved = replace(ENV, fence=Fence(depth_max=30.0, range_max=100.0, home=(-30.0, -10.0)))
+    assert mission_fence_problem(validate(inside, ENV, ORIGIN).mission, moved, ORIGIN) == \
+        "item 1: 130.0 m from home, beyond the range fence FS_RANGE_MAX 100 m", "home moved since the upload"

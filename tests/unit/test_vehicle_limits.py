@@ -135,6 +135,8 @@ def test_a_trip_latches_until_acknowledged_and_trips_again_only_on_a_new_breach(
     assert r.ended == (Limit.DEPTH,) and not r.trips and m.holding == () and m.latched == (Limit.DEPTH,), \
         "the breach ended, but the trip stays latched until the operator selects a mode"
     assert not m.check(deep).trips, "not acknowledged: a second breach does not trip again"
+    assert m.check(shallow).ended == (), "the end of a breach is reported once per trip"
+    m.check(deep)
     m.acknowledge()
     assert m.latched == () and m.holding == (Limit.DEPTH,), "acknowledged while breached: held until it ends"
     assert not m.check(deep).trips, "acknowledged, but the same breach goes on"
@@ -163,9 +165,9 @@ def test_several_limits_latch_and_the_latest_is_last():
 def test_one_trip_per_breach_whatever_the_acknowledgements(events):
     """Random breached / not breached ticks and operator acknowledgements against a model of
     the rule: a breach trips when nothing is tripped; a trip is ready again once acknowledged
-    and its breach has ended; `ended` is reported when a tripped limit's breach ends."""
+    and its breach has ended; `ended` is reported when a tripped limit's breach ends, once per trip."""
     m = LimitMonitor(dataclasses.replace(FS, depth_max=20.0))
-    tripped = acked = last_breached = False
+    tripped = acked = last_breached = ended = False
     trips = 0
     for breached, action in events:
         if action == "ack":
@@ -178,9 +180,11 @@ def test_one_trip_per_breach_whatever_the_acknowledgements(events):
         r = m.check(sample(xi=(0, 0, 25.0 if breached else 15.0), xi_r=(0, 0, 10.0)))
         want = breached and not tripped
         assert bool(r.trips) == want, (events, r)
-        assert bool(r.ended) == (was_tripped and last_breached and not breached), (events, r)
+        ends = was_tripped and last_breached and not breached and not ended
+        assert bool(r.ended) == ends, (events, r)
+        ended = ended or ends
         if want:
-            tripped, acked, trips = True, False, trips + 1
+            tripped, acked, ended, trips = True, False, False, trips + 1
         elif tripped and acked and not breached:
             tripped = False
         last_breached = breached
