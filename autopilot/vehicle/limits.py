@@ -132,7 +132,7 @@ def breaches(s: Sample, fs: Failsafes, growth: float | None) -> dict[Limit, str]
             out[Limit.RANGE] = f"{distance:.1f} m from home, beyond {_mav('range_max')} {fs.range_max:g} m"
     roll, pitch, _ = quat_to_euler(s.q)
     if fs.roll_max > 0 and abs(pitch) < ROLL_PITCH_LIMIT and abs(roll) > fs.roll_max:
-        out[Limit.LOSS_OF_CONTROL] = (f"roll {math.degrees(roll):.0f} deg, beyond {_mav('roll_max_deg')} "
+        out[Limit.LOSS_OF_CONTROL] = (f"roll {math.degrees(roll):.1f} deg, beyond {_mav('roll_max_deg')} "
                                       f"{math.degrees(fs.roll_max):g} deg")
     elif fs.xi_growth > 0 and growth is not None and growth > fs.xi_growth:
         err = float(np.linalg.norm(s.xi - s.xi_r))

@@ -1,14 +1,18 @@
 """Model tier: the scenarios that provoke the failsafes do what their files say, flown by the
 default controller in the offline loop (the per-frame code of the autopilot, no supervisor):
 the downwelling overwhelms the vehicle's depth keeping, the current step sweeps a vehicle that
-was on its track off it. tests/sitl/test_failsafes.py flies them with the failsafes on."""
+was on its track off it, the knockdown rolls it past 45 deg before it rights itself.
+tests/sitl/test_failsafes.py flies them with the failsafes on."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from autopilot.config import load_autopilot_config
 from autopilot.config.profiles import load_profiles
+from autopilot.geometry import quat_to_euler
 from auv_tools.offline.closed_loop import reference_for, run_closed_loop
 from simulator.scenario import SCENARIO_DIR, load_scenario
 from simulator.vehicle import load_vehicle
@@ -42,3 +46,15 @@ def test_the_current_step_sweeps_a_tracking_vehicle_off_its_track():
     assert before.max() < 0.5, f"before the step the vehicle tracks: |xi~| up to {before.max():.2f} m"
     after = rec.err[_at(rec, 20.0)]
     assert after > before.min() + 5.0, f"|xi~| {after:.2f} m 5 s after the step, wanted 5 m more than before"
+
+
+def test_the_knockdown_rolls_the_vehicle_past_45_deg_and_it_rights_itself():
+    rec = _fly("knockdown", 5.0)
+    euler = np.degrees(np.array([quat_to_euler(q) for q in rec.q]))
+    roll, pitch = np.abs(euler[:, 0]), np.abs(euler[:, 1])
+    past = np.flatnonzero(roll > 45.0)
+    assert past.size and rec.t[past[0]] < 0.5, "past 45 deg of roll within half a second"
+    assert rec.t[past[-1]] < 2.0 and roll[-1] < 10.0, \
+        f"righted: back within 45 deg at {rec.t[past[-1]]:.2f} s, roll {roll[-1]:.1f} deg at 5 s"
+    assert pitch.max() < math.degrees(1.0) and rec.err.max() < 1.0, \
+        "a roll, nothing else: level in pitch, on the track (no other limit is near)"

@@ -151,7 +151,7 @@ def test_a_roll_beyond_the_limit_in_surface_does_not_change_the_mode_or_repeat()
     for k in range(10):
         tick(sup, view, 1.0 + k, (k, 0.0, 9.0), q=rolled)
     assert sup.mode is Mode.SURFACE, "a loiter failsafe never takes a surfacing vehicle back down"
-    assert failsafe_texts(events) == ["FAILSAFE loss_of_control: roll 70 deg, beyond FS_ROLL_MAX 45 deg; action loiter"]
+    assert failsafe_texts(events) == ["FAILSAFE loss_of_control: roll 70.0 deg, beyond FS_ROLL_MAX 45 deg; action loiter"]
 
 
 def test_a_new_reference_is_a_new_epoch_for_the_watch():

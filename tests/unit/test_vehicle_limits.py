@@ -62,7 +62,8 @@ def test_the_range_is_horizontal_from_home(north, east, limit):
     fs = dataclasses.replace(FS, range_max=limit)
     xi = (home[0] + north, home[1] + east, 35.0)   # the depth does not count
     got = breaches(sample(xi=xi, xi_r=xi, home=home), fs, None)
-    assert (Limit.RANGE in got) == (math.hypot(north, east) > limit)
+    distance = math.hypot(xi[0] - home[0], xi[1] - home[1])   # what (home + north) - home rounds to
+    assert (Limit.RANGE in got) == (distance > limit), (distance, limit, got)
     assert Limit.RANGE not in breaches(sample(xi=xi, xi_r=xi, home=None), fs, None), "no home yet: no fence"
     assert Limit.RANGE not in breaches(sample(xi=xi, xi_r=xi, home=home), dataclasses.replace(fs, range_max=0.0),
                                        None), "0 = off"
@@ -77,7 +78,7 @@ def test_roll_beyond_the_limit_is_a_loss_of_control_only_where_roll_is_defined()
         assert (Limit.LOSS_OF_CONTROL in got) == tripped, (roll_deg, pitch_deg, got)
     assert ROLL_PITCH_LIMIT == pytest.approx(math.radians(60.0))
     q = euler_to_quat(math.radians(90.0), 0.0, 0.0)
-    assert "roll 90 deg, beyond FS_ROLL_MAX 45 deg" in breaches(sample(q=q), FS, None)[Limit.LOSS_OF_CONTROL]
+    assert "roll 90.0 deg, beyond FS_ROLL_MAX 45 deg" in breaches(sample(q=q), FS, None)[Limit.LOSS_OF_CONTROL]
     assert not breaches(sample(q=q), dataclasses.replace(FS, roll_max=0.0), None), "0 = off"
 
 
