@@ -74,7 +74,7 @@ def test_scenario_typo_is_named(tmp_path):
 
 def test_every_shipped_scenario_loads():
     names = {f.stem: load_scenario(f) for f in SCENARIO_DIR.glob("*.toml")}
-    assert {"paper", "calm", "downwelling", "current_step", "knockdown"} <= set(names), sorted(names)
+    assert {"paper", "calm", "downwelling", "current_step", "knockdown", "upwelling"} <= set(names), sorted(names)
 
 
 def test_a_step_current_changes_at_its_time():
