@@ -47,8 +47,10 @@ class MissionRunner:
         if self.store is None:
             return []
         self.items = self.protocol.mission = self.store.load()
-        if self.store.load_error:
-            return [Event.warning(f"WARNING {self.store.load_error}")]
+        if self.store.load_error:         # restored from the previous copy: WARNING; lost: CRITICAL
+            if self.store.loaded.lost:
+                return [Event.critical(f"CRITICAL {self.store.load_error}")]
+            return [Event.warning(f"WARNING {self.store.load_error} ({len(self.items)} items)")]
         if self.items:
             return [Event(f"mission of {len(self.items)} items loaded from {self.store.path}")]
         return []

@@ -1,45 +1,47 @@
 """Persistent store of the accepted mission: one JSON file, replaced atomically.
 
 Only a mission that passed validation reaches `save` (the protocol calls it after
-`validate` returns Ok), so a failed upload never touches the file. A write goes to a
-temporary file in the same directory, is fsynced and renamed over the old one: a crash
-leaves either the old or the new mission, never half of one.
+`validate` returns Ok, and sends MISSION_ACK only once it returned), so a failed or
+interrupted upload never touches the file. A write goes to a temporary file in the same
+directory, is fsynced and renamed over the old one, whose previous content is kept as
+`mission.json.bak` (autopilot.config.statefile.write_atomic): a crash leaves either the old or
+the new mission, never half of one. The file carries the content hash of its items, so a
+torn or bit-rotted file is detected on load; a damaged file is kept aside and the previous
+good copy flown instead (`MissionStore.load`).
 """
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
+from autopilot.config.statefile import DamagedStateFile, Loaded, load_state, parse_json, read_text, write_atomic
 from autopilot.mission.items import Mission, MissionItem
 
 FORMAT = "auv-mission"
 VERSION = 1
+_WHAT = "stored mission"
 
 
-class MissionStoreError(ValueError):
+class MissionStoreError(DamagedStateFile):
     """The stored mission file cannot be read or does not hold a valid mission."""
 
 
 class MissionStore:
-    """The accepted mission on disk. `load()` never raises: a missing file is an empty mission,
-    a corrupt one is an empty mission plus `load_error` (a sentence for STATUSTEXT / the log)."""
+    """The accepted mission on disk. `load()` never raises: a missing file is an empty mission;
+    a damaged one is kept aside and its previous good copy (mission.json.bak) loaded, else an
+    empty mission; `load_error` is then a sentence for STATUSTEXT / the log and `loaded` says
+    what was found (autopilot.config.statefile.Loaded)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.load_error: str | None = None
+        self.loaded: Loaded[Mission] = Loaded(None)
 
     def load(self) -> Mission:
-        self.load_error = None
-        try:
-            return read_mission(self.path)
-        except FileNotFoundError:
-            return Mission()
-        except MissionStoreError as exc:
-            self.load_error = f"{exc}; starting with an empty mission"
-            return Mission()
+        self.loaded = load_state(self.path, read_mission)
+        self.load_error = self.loaded.problem("mission restored", "starting with an empty mission")
+        return self.loaded.value if self.loaded.value is not None else Mission()
 
     def save(self, mission: Mission) -> None:
         write_mission(self.path, mission)
@@ -52,15 +54,9 @@ def read_mission(path: str | Path) -> Mission:
     """The mission in `path`; FileNotFoundError if absent, MissionStoreError if invalid."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise
-    except OSError as exc:
-        raise MissionStoreError(f"{path}: cannot read the stored mission ({exc.strerror})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise MissionStoreError(f"{path}:{exc.lineno}: stored mission is not valid JSON ({exc.msg})") from None
+        data = parse_json(path, read_text(path, _WHAT), _WHAT)
+    except DamagedStateFile as exc:
+        raise MissionStoreError(str(exc)) from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise MissionStoreError(f"{path}: not a stored mission (format must be {FORMAT!r})")
     if data.get("version") != VERSION:
@@ -86,30 +82,8 @@ def read_mission(path: str | Path) -> Mission:
 
 
 def write_mission(path: str | Path, mission: Mission) -> None:
-    """Write atomically (temporary file, fsync, rename, fsync of the directory)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write atomically and durably, the previous file kept as `<name>.bak`
+    (autopilot.config.statefile.write_atomic)."""
     payload = {"format": FORMAT, "version": VERSION, "hash": mission.content_hash,
                "items": [item.to_json() for item in mission.items]}
-    text = json.dumps(payload, indent=1, allow_nan=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    try:
-        dfd = os.open(path.parent, os.O_DIRECTORY)
-    except OSError:
-        return
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
+    write_atomic(Path(path), json.dumps(payload, indent=1, allow_nan=False))

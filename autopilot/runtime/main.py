@@ -14,7 +14,7 @@ from autopilot.config.state_dir import legacy_files, start_report, state_files
 from autopilot.links.factory import KINDS
 from autopilot.links.faults import FAULTS_HELP, fault_spec
 from autopilot.links.gcs.link import DEFAULT_GCS_URL
-from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_overrides
+from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_saved_parameters
 from autopilot.mission.trajectory_file import load_trajectory_mission
 from autopilot.runtime.app import AppOptions, AutopilotApp
 
@@ -82,12 +82,13 @@ def main(argv=None) -> int:
     try:
         base = load_autopilot_config(args.config)
         profiles = profiles_for(args.config)   # every profile read and checked now, never on the event loop
-        overrides = load_overrides(files.params)
+        saved = load_saved_parameters(files.params)    # a damaged file: its previous copy, else defaults
+        overrides = dict(saved.value or {})
         if args.profile is not None:     # the command line wins over a saved CTL_PROFILE
             base = base.with_values({PROFILE_PARAM: args.profile})
             overrides.pop(PROFILE_SPEC.name, None)
         params = ParamTable(base)
-        applied = params.apply_overrides(overrides, str(files.params))
+        applied, rejected = params.apply_saved(overrides, str(saved.source or files.params))
         config = params.config
         mission = load_trajectory_mission(args.mission) if args.mission else None
     except ConfigError as exc:
@@ -102,6 +103,9 @@ def main(argv=None) -> int:
             return 2
     for line in start_report(files, applied, legacy_files(args.config)):
         log.warning(line) if line.startswith("WARNING") else log.info(line)
+    problem = saved.problem("saved parameters restored", "flying the configuration's parameters")
+    for line in ([problem] if problem else []) + [f"saved parameter skipped: {r}" for r in rejected]:
+        log.warning(line)
     options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, faults=args.faults,
                          lockstep=args.lockstep,
                          vehicle_id=args.vehicle_id, arm=args.arm, log_path=args.log,

@@ -59,14 +59,18 @@ def test_the_start_report_names_the_directory_each_saved_value_and_old_files(tmp
     assert start_report(files, [], []) == lines[:1]
 
 
-def test_a_damaged_params_file_stops_the_start_naming_it(tmp_path, capsys):
-    from autopilot.runtime.main import main
+def test_a_damaged_params_file_falls_back_and_a_refused_value_is_skipped_naming_them(tmp_path):
+    """As ArduPilot boots on whatever its parameter storage holds, a damaged or refused saved
+    parameter never stops the start (what the start does instead: tests/unit/test_state_files.py)."""
+    from autopilot.config import load_autopilot_config
+    from autopilot.links.gcs.params import ParamTable, load_saved_parameters
 
-    (tmp_path / "params.json").write_text('{"CTL_EPS": ')
-    assert main(["--vehicle-link", "udpout:127.0.0.1:9", "--state-dir", str(tmp_path)]) == 2
-    err = capsys.readouterr().err
-    assert f"{tmp_path / 'params.json'}: cannot read the saved parameters" in err, err
-    (tmp_path / "params.json").write_text('{"CTL_EPS": 5000}')
-    assert main(["--vehicle-link", "udpout:127.0.0.1:9", "--state-dir", str(tmp_path)]) == 2
-    err = capsys.readouterr().err
-    assert f"{tmp_path / 'params.json'}: CTL_EPS: 5000 out of range" in err, err
+    path = tmp_path / "params.json"
+    path.write_text('{"CTL_EPS": ')
+    saved = load_saved_parameters(path)
+    assert saved.value is None and saved.lost and saved.damaged.startswith(f"{path}:1: saved parameters file "
+                                                                           "is not valid JSON"), saved
+    path.write_text('{"CTL_EPS": 5000}')
+    saved = load_saved_parameters(path)
+    applied, rejected = ParamTable(load_autopilot_config()).apply_saved(saved.value, str(path))
+    assert applied == [] and rejected == [f"{path}: CTL_EPS: 5000 out of range [0.0001, 1000] kg.m/s"], rejected

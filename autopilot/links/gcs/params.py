@@ -11,14 +11,13 @@ an enumeration (a string choice in the file) is its index, a small whole number.
 value of the configuration's validated values and rebuilds the typed configuration with the
 loader's own cross-field rules (`AutopilotConfig.with_values`). Persistence (`load_overrides`,
 `save_overrides`) is a small JSON file of the values that differ from the configuration,
-written atomically, in the state directory (autopilot.config.state_dir).
+with a checksum, written atomically with its previous copy kept, in the state directory
+(autopilot.config.state_dir, autopilot.config.statefile).
 """
 
 from __future__ import annotations
 
-import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +25,8 @@ from typing import Any
 from autopilot.config import AutopilotConfig
 from autopilot.config.reference import cell
 from autopilot.config.schema import CHOICE, MAVLINK_PARAMS, VECTOR, Param
+from autopilot.config.statefile import (DamagedStateFile, Loaded, load_state, parse_json, read_text, sealed_json,
+                                        unseal_json, write_atomic)
 from autopilot.config_io import ConfigError
 from autopilot.control.conditions import check_gain_conditions
 
@@ -149,35 +150,75 @@ class ParamTable:
         """Start-up: the persisted values, each checked as a PARAM_SET while disarmed; a bad
         one is a configuration error naming the file and the parameter. Returns what changed:
         (name, configuration value, saved value) in file order."""
-        applied = []
+        applied, rejected = self.apply_saved(values, source)
+        if rejected:
+            raise ConfigError(rejected[0])
+        return applied
+
+    def apply_saved(self, values: dict[str, float], source: str) -> tuple[list[tuple[str, float, float]], list[str]]:
+        """Start-up, as ArduPilot boots whatever its storage holds: every saved value the
+        configuration accepts (each checked as a PARAM_SET while disarmed) is applied; one it
+        refuses (an unknown name, out of range, a broken cross-field rule: the configuration
+        changed since it was saved) is skipped. Returns (applied as in `apply_overrides`, one
+        sentence per skipped value naming the file and the parameter)."""
+        applied, rejected = [], []
         for name, value in values.items():
             before = self.value(name) if name in BY_NAME else math.nan
             result = self.propose(name, float(value), armed=False, max_ref_speed=None)
             if not result.accepted:
-                raise ConfigError(f"{source}: {result.reason}")
+                rejected.append(f"{source}: {result.reason}")
+                continue
             applied.append((name, before, result.value))
-        return applied
+        return applied, rejected
 
 
 # -- persistence ---------------------------------------------------------------------------------
-def load_overrides(path: Path) -> dict[str, float]:
-    if not path.exists():
-        return {}
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the saved parameters ({exc})") from None
+PARAMS_FORMAT = "auv-params"
+PARAMS_VERSION = 1
+_WHAT = "saved parameters file"
+
+
+def read_overrides(path: Path) -> dict[str, float]:
+    """The saved values in `path`: FileNotFoundError when absent, DamagedStateFile (naming the
+    file, and the line of broken JSON) when it cannot be trusted. Two forms are read: ours,
+    `{"format": "auv-params", "version": 1, "values": {...}, "sha256": ...}` (`save_overrides`),
+    and a plain `{"NAME": value}` object without checksum (older versions, or written by hand)."""
+    path = Path(path)
+    data = parse_json(path, read_text(path, _WHAT), _WHAT)
+    if isinstance(data, dict) and "format" in data:
+        if data["format"] != PARAMS_FORMAT:
+            raise DamagedStateFile(f"{path}: not a saved parameters file (format must be {PARAMS_FORMAT!r})")
+        data = unseal_json(path, data, _WHAT)
+        if data.get("version") != PARAMS_VERSION:
+            raise DamagedStateFile(f"{path}: saved parameters version {data.get('version')!r} is not {PARAMS_VERSION}")
+        data = data.get("values")
     if not isinstance(data, dict) or not all(isinstance(k, str) and isinstance(v, (int, float))
                                              and not isinstance(v, bool) for k, v in data.items()):
-        raise ConfigError(f"{path}: saved parameters must be a JSON object of name: number")
+        raise DamagedStateFile(f"{path}: saved parameters must be a JSON object of name: number")
     return {k: float(v) for k, v in data.items()}
 
 
+def load_overrides(path: Path) -> dict[str, float]:
+    """The saved values, {} when there is no file; DamagedStateFile when it is damaged."""
+    try:
+        return read_overrides(Path(path))
+    except FileNotFoundError:
+        return {}
+
+
+def load_saved_parameters(path: Path) -> Loaded[dict[str, float]]:
+    """Start-up: the saved values, a damaged file kept aside and its previous good copy
+    (params.json.bak) used instead (autopilot.config.statefile.load_state). Never raises on a
+    damaged file: with no good copy the configuration's values apply, as ArduPilot loads its
+    defaults when its parameter storage is corrupt."""
+    return load_state(Path(path), read_overrides)
+
+
 def save_overrides(path: Path, values: dict[str, float]) -> None:
-    """Atomically (a crash mid-write must not lose the previous file)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(dict(sorted(values.items())), indent=1) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    """Atomically and durably, the previous file kept as params.json.bak, with a checksum."""
+    document = {"format": PARAMS_FORMAT, "version": PARAMS_VERSION,
+                "values": {k: float(v) for k, v in sorted(values.items())}}
+    write_atomic(Path(path), sealed_json(document))
 
 
 # -- documentation --------------------------------------------------------------------------------
