@@ -366,13 +366,13 @@ class GcsService:
         self.counters["params_set"] += 1
         self.config = result.config
         self.on_params(result.config)
-        self.broadcast([self._param_value(self.params.index(name))])
-        if self.params_path is not None:
+        if self.params_path is not None:     # saved before the echo: an echoed value survives a crash
             try:
                 save_overrides(self.params_path, self.params.overrides())
             except OSError as exc:
                 self.statustext(f"WARNING parameters not saved to {self.params_path}: {exc.strerror}",
                                 Severity.WARNING)
+        self.broadcast([self._param_value(self.params.index(name))])
         if result.reason:
             self.statustext(f"WARNING {result.reason}", Severity.WARNING)
 
