@@ -8,6 +8,8 @@ share a file:
     $XDG_STATE_HOME/auv-autopilot/vehicle-<sysid>/    (~/.local/state/... when unset)
         params.json     PARAM_SET values that differ from the configuration
         mission.json    the mission accepted over MAVLink
+        *.bak           the previous good copy of each (autopilot.config.statefile)
+        running.json    the lock of the autopilot using the directory, empty after a clean stop
 
 `auv-autopilot --state-dir DIR` chooses another directory; `--params FILE` and
 `--mission-store FILE` name one file explicitly (docs/autopilot.md, "State directory").
@@ -23,6 +25,7 @@ from typing import Mapping
 APP_NAME = "auv-autopilot"
 PARAMS_FILE = "params.json"
 MISSION_FILE = "mission.json"
+RUN_MARKER = "running.json"     # the lock and clean-stop marker (autopilot.runtime.boot)
 
 
 def xdg_state_home(environ: Mapping[str, str] = os.environ) -> Path:
@@ -51,6 +54,13 @@ class StateFiles:
     @property
     def uses_directory(self) -> bool:
         return self.params.parent == self.directory or self.mission.parent == self.directory
+
+    @property
+    def marker(self) -> Path:
+        """The run marker and lock: in the state directory, or beside an explicit --params."""
+        if self.uses_directory:
+            return self.directory / RUN_MARKER
+        return self.params.with_name(f"{self.params.name}.{RUN_MARKER}")
 
     def describe(self) -> str:
         """One line for the start-up event."""

@@ -39,6 +39,7 @@ from autopilot.mission.runner import MissionRunner
 from autopilot.mission.store import MissionStore
 from autopilot.mission.trajectory_file import TrajectoryMission
 from autopilot.requests import Event, Severity
+from autopilot.runtime.boot import BootReport
 from autopilot.runtime.clock import LockstepClock, WallClock
 from autopilot.runtime.ground import GroundSegment
 from autopilot.runtime.loops import ControlLoops
@@ -74,6 +75,7 @@ class AppOptions:
     tlog_path: Path | None = None
     params_path: Path | None = None    # where PARAM_SET values persist (None: not saved)
     mission_store: Path | None = None  # where a mission accepted over MAVLink persists (None: not saved)
+    boot: BootReport | None = None     # what the start found (runtime/boot.py): the GCS greeting
 
 
 class AutopilotApp:
@@ -116,8 +118,14 @@ class AutopilotApp:
         if options.lockstep:
             self.link.on_lockstep = self.scheduler.notify_state
         self.status = StatusPrinter(self.supervisor, self.link, self.scheduler, options.status_interval)
-        for event in self.runner.load():
+        boot = options.boot or BootReport()
+        loaded = self.runner.load()
+        for event in [*boot.problems, *loaded]:
             self.emit(event)
+        summary = boot.summary(len(self.runner.items), arm=options.arm)
+        self.emit(summary)
+        #: what each GCS link is told at its first GCS HEARTBEAT and on PARAM_REQUEST_LIST
+        self.greeting = (summary, *boot.problems, *(e for e in loaded if e.severity <= Severity.WARNING))
         if mission is not None and isinstance(controller, TrackingController):
             for v in check_gain_conditions(controller.params, mission.reference.max_speed):
                 self.emit(Event.warning(f"WARNING {v.message} ({mission.reference.max_speed:g} m/s)"))
@@ -171,6 +179,7 @@ class AutopilotApp:
         self.ground = GroundSegment(self.opt.gcs_urls, self.config, self.params, self.supervisor, self.link,
                                     self.scheduler, self._on_params, sysid=self.sysid, compid=self.opt.compid,
                                     params_path=self.opt.params_path, tlog_path=self.opt.tlog_path)
+        self.ground.service.greeting = self.greeting
         self.ground.watch()
         self.link.watch()
         self.emit(Event(f"autopilot up: {self.opt.transport} {self.opt.vehicle_link}, "

@@ -17,6 +17,7 @@ from autopilot.links.gcs.link import DEFAULT_GCS_URL
 from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_saved_parameters
 from autopilot.mission.trajectory_file import load_trajectory_mission
 from autopilot.runtime.app import AppOptions, AutopilotApp
+from autopilot.runtime.boot import RunMarker, StateDirectoryInUse, boot_report
 
 
 log = logging.getLogger("auv.autopilot")
@@ -79,6 +80,21 @@ def main(argv=None) -> int:
         return 2
     sysid = args.sysid if args.sysid is not None else args.vehicle_id
     files = state_files(sysid, args.state_dir, args.params, args.mission_store)
+    if files.uses_directory:
+        try:
+            files.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            print(f"auv-autopilot: cannot create the state directory {files.directory}: "
+                  f"{exc.strerror or exc} (choose another with --state-dir)", file=sys.stderr)
+            return 2
+    try:        # one autopilot per state directory; an unclean previous stop is reported (boot.py)
+        marker = RunMarker.acquire(files.marker)
+    except StateDirectoryInUse as exc:
+        print(f"auv-autopilot: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"auv-autopilot: cannot create the run marker {files.marker}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     try:
         base = load_autopilot_config(args.config)
         profiles = profiles_for(args.config)   # every profile read and checked now, never on the event loop
@@ -93,34 +109,25 @@ def main(argv=None) -> int:
         mission = load_trajectory_mission(args.mission) if args.mission else None
     except ConfigError as exc:
         print(f"auv-autopilot: configuration error: {exc}", file=sys.stderr)
-        return 2
-    if files.uses_directory:
-        try:
-            files.directory.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            print(f"auv-autopilot: cannot create the state directory {files.directory}: "
-                  f"{exc.strerror or exc} (choose another with --state-dir)", file=sys.stderr)
-            return 2
+        return marker.stopped(2)
     for line in start_report(files, applied, legacy_files(args.config)):
         log.warning(line) if line.startswith("WARNING") else log.info(line)
-    problem = saved.problem("saved parameters restored", "flying the configuration's parameters")
-    for line in ([problem] if problem else []) + [f"saved parameter skipped: {r}" for r in rejected]:
-        log.warning(line)
     options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, faults=args.faults,
                          lockstep=args.lockstep,
                          vehicle_id=args.vehicle_id, arm=args.arm, log_path=args.log,
                          status_interval=args.status_interval, duration=args.duration,
                          gcs_urls=args.gcs or [DEFAULT_GCS_URL], sysid=args.sysid, compid=args.compid,
                          tlog_path=args.tlog, params_path=files.params, mission_store=files.mission)
+    options.boot = boot_report(marker, saved, len(applied), rejected)
     app = AutopilotApp(config, mission, options, params, controller_for=profiles.controller_for)
     try:
-        return asyncio.run(app.run())
+        return marker.stopped(asyncio.run(app.run()))     # an exception escaping here: an unclean stop
     except OSError as exc:
         print(f"auv-autopilot: cannot open a link (vehicle {args.vehicle_link}, GCS "
               f"{', '.join(options.gcs_urls)}): {exc}", file=sys.stderr)
-        return 2
+        return marker.stopped(2)
     except KeyboardInterrupt:
-        return 0
+        return marker.stopped(0)
 
 
 if __name__ == "__main__":

@@ -104,6 +104,10 @@ class GcsService:
         self._last_gcs_heartbeat: float | None = None
         self._gcs_lost = False
         self.counters = {"commands": 0, "params_set": 0, "params_rejected": 0}
+        #: the boot report (runtime/boot.py): sent to a link at its first GCS HEARTBEAT and on
+        #: each PARAM_REQUEST_LIST (where ArduPilot re-sends its banner), so a late GCS sees it
+        self.greeting: tuple[Event, ...] = ()
+        self._greeted: set[int] = set()
 
     # -- outgoing -----------------------------------------------------------------------------
     def broadcast(self, msgs) -> None:
@@ -152,6 +156,7 @@ class GcsService:
         elif kind == "SET_MODE":
             self._on_set_mode_message(link, msg)
         elif kind == "PARAM_REQUEST_LIST":
+            self.greet(link)
             self._send_all(link, [self._param_value(i) for i in range(len(PARAMS))])
         elif kind == "PARAM_REQUEST_READ":
             self._on_param_read(link, msg)
@@ -174,7 +179,15 @@ class GcsService:
             link.send(m)
 
     # -- heartbeat and GCS loss ------------------------------------------------------------------
+    def greet(self, link: GcsLink) -> None:
+        """The boot report as STATUSTEXT on `link`."""
+        self._greeted.add(id(link))
+        for event in self.greeting:
+            self._send_all(link, statustext_messages(int(event.severity), event.text))
+
     def _on_gcs_heartbeat(self, link: GcsLink, now: float) -> None:
+        if id(link) not in self._greeted:
+            self.greet(link)
         link.last_gcs_heartbeat = now
         self._last_gcs_heartbeat = now
         if self._gcs_lost:
