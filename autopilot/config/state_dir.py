@@ -8,7 +8,9 @@ share a file:
     $XDG_STATE_HOME/auv-autopilot/vehicle-<sysid>/    (~/.local/state/... when unset)
         params.json     PARAM_SET values that differ from the configuration
         mission.json    the mission accepted over MAVLink
-        *.bak           the previous good copy of each (autopilot.config.statefile)
+        signing.key     the MAVLink signing key set by SETUP_SIGNING (mode 0600)
+        signing.json    the last signing timestamp, so it never goes backwards
+        *.bak           the previous good copy of params.json and mission.json (autopilot.config.statefile)
         running.json    the lock of the autopilot using the directory, empty after a clean stop
 
 `auv-autopilot --state-dir DIR` chooses another directory; `--params FILE` and
@@ -25,6 +27,8 @@ from typing import Mapping
 APP_NAME = "auv-autopilot"
 PARAMS_FILE = "params.json"
 MISSION_FILE = "mission.json"
+SIGNING_KEY_FILE = "signing.key"
+SIGNING_TIMESTAMP_FILE = "signing.json"
 RUN_MARKER = "running.json"     # the lock and clean-stop marker (autopilot.runtime.boot)
 
 
@@ -50,6 +54,14 @@ class StateFiles:
     directory: Path           # the state directory (created at start when a file lives in it)
     params: Path              # saved parameters
     mission: Path             # stored mission
+
+    @property
+    def signing_key(self) -> Path:
+        return self.directory / SIGNING_KEY_FILE
+
+    @property
+    def signing_timestamp(self) -> Path:
+        return self.directory / SIGNING_TIMESTAMP_FILE
 
     @property
     def uses_directory(self) -> bool:
