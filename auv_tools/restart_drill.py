@@ -7,8 +7,9 @@ this process (auv_tools/gcs/client.py's GcsClient on `udpin:`, where QGroundCont
 and one state directory that outlives every autopilot process started on it. The ground
 station stays up across the restarts, as a real one does.
 
-- `kill_autopilot()`: SIGKILL, what a crash, the OOM killer or a power cut leaves (no
-  handler runs: the marker is not emptied, nothing is flushed). `restart_autopilot()` starts
+- `kill_autopilot()`: SIGKILL, as a crash or the OOM killer ends it (no handler runs: the
+  marker is not emptied; a power cut would also lose what the kernel had not written, which
+  the state files' fsyncs are for but a kill cannot show). `restart_autopilot()` starts
   a new one on the same state directory and ports and times its start on the ground
   station's side: the first HEARTBEAT received, the boot report's STATUSTEXT.
   `mission_intact(expected)` downloads the stored mission and times it.
@@ -17,7 +18,7 @@ station stays up across the restarts, as a real one does.
   (after item k of a mission upload went out, or right after its MISSION_ACK).
 - `kill_sim()` / `restart_sim()`: the vehicle's end dies and comes back (a new epoch); the
   times are read from the autopilot's own time-stamped event lines (the first FAILSAFE, the
-  `link_lost` one, "fresh state again") and its status lines (the first one flying again:
+  `link_lost` one, "vehicle clock restarted", "fresh state again") and its status lines (the first one flying again:
   active, failsafe none).
 
 Every time is `time.monotonic()` in this process: a line's time is when its reader thread
@@ -33,7 +34,7 @@ from pathlib import Path
 
 from autopilot.mission.items import Mission, f32, waypoint_item
 from auv_tools.gcs.client import GcsClient, GcsTimeout, mavlink2
-from auv_tools.sitl_pair import REPO, SIM_BANNER, Child, ChildFailed, Flight, FlightSpec, autopilot_argv, free_port
+from auv_tools.sitl_pair import REPO, Child, ChildFailed, Flight, FlightSpec, autopilot_argv, free_port
 
 CALM = REPO / "config" / "scenarios" / "calm.toml"
 BOOT_PREFIXES = ("Rebooted after an unclean stop", "Booted:")
@@ -75,14 +76,14 @@ class AutopilotRestart:
 
 @dataclass
 class SimRestart:
-    """One kill -9 and restart of the simulator, times in s."""
+    """One kill -9 and restart of the simulator, times in s (from the autopilot's event and
+    status lines)."""
 
     to_failsafe: float        # kill → the autopilot's first FAILSAFE event
     first_failsafe: str       # its name (stale_state in real time, link_lost in lockstep)
     to_link_lost: float       # kill → the FAILSAFE link_lost event
-    spawn_to_state: float     # new simulator started → its banner (its first state is sent then)
+    spawn_to_epoch: float     # new simulator started → "vehicle clock restarted" (its first state taken)
     spawn_to_back: float      # new simulator started → "fresh state again" (the controller runs again)
-    state_to_back: float      # the banner → "fresh state again"
     spawn_to_tracking: float  # new simulator started → the first status line active, failsafe none
     mode_after: str           # the mode the autopilot flies after it (the lost link's SURFACE)
 
@@ -220,17 +221,17 @@ class Rig:
         return when - killed_at, name, lost - killed_at
 
     def restart_sim(self, timeout: float = 30.0) -> tuple[float, float, float, str]:
-        """A new simulator on the same port; (s from its start to its banner, to "fresh state
-        again", to the first status line flying again, the mode then)."""
+        """A new simulator on the same port; (s from its start to the autopilot's new epoch, to
+        "fresh state again", to the first status line flying again, the mode then)."""
         mark = self.autopilot.mark()
         sim = self.flight.start_sim()
+        epoch = self._line_after(mark, "vehicle clock restarted", timeout)[0]
         back = self._line_after(mark, FRESH_AGAIN, timeout)[0]
         hit = self.autopilot.wait_line(lambda s, line: s == "stdout" and line.startswith("{")
                                        and _flying(json.loads(line)), timeout, since=mark)
         if hit is None:
             raise self.autopilot.failure("no status line flying again (active, failsafe none)")
-        banner = sim.wait_line(lambda s, line: line.startswith(SIM_BANNER), 0.0)[0]
-        return banner - sim.started, back - sim.started, hit[0] - sim.started, json.loads(hit[1])["mode"]
+        return epoch - sim.started, back - sim.started, hit[0] - sim.started, json.loads(hit[1])["mode"]
 
     def sim_drill(self, timeout: float = 30.0) -> SimRestart:
         """Kill the simulator, wait for the failsafes, start a new one, wait until the autopilot
@@ -238,8 +239,7 @@ class Rig:
         mark = self.autopilot.mark()
         killed_at = self.kill_sim()
         to_fs, name, to_lost = self.sim_failsafe(mark, killed_at)
-        to_state, to_back, to_tracking, mode = self.restart_sim(timeout)
-        return SimRestart(to_fs, name, to_lost, to_state, to_back, to_back - to_state, to_tracking, mode)
+        return SimRestart(to_fs, name, to_lost, *self.restart_sim(timeout))
 
 
 # -- kill points ------------------------------------------------------------------------------------

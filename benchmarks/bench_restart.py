@@ -12,8 +12,8 @@ ground station in this process, one state directory for every autopilot process)
     first status line flying (active, failsafe none). Medians, min and max.
 (b) Kill points (--kill-points N each, seeded): in a burst of PARAM_SETs sent without
     waiting (1 to 48 values, kill right after the last, so most likely inside a save), and in
-    a 200-item upload (after a random item 1 to 200 went out, 200 = the last item sent and its
-    ACK not back) or right after its MISSION_ACK. After each restart: the parameter is the
+    a 200-item upload (right after the last item went out, its ACK not back, then after a
+    random item 1 to 199) or right after its MISSION_ACK. After each restart: the parameter is the
     last value echoed or one sent after it, the mission is the previous or the new one whole,
     no state file damaged; counts of each outcome.
 
@@ -60,9 +60,9 @@ def fly(rig: Rig, seconds: float) -> None:
     for _ in range(5):
         t0 = time.monotonic()
         rig.gcs.mission_start(0, 0, timeout=10.0)
-        rig.gcs.wait_for("HEARTBEAT", 10.0, "HEARTBEAT in AUTO", lambda m: m.custom_mode == 1)
         rig.gcs.listen(seconds)
-        if all(s["mode"] == "AUTO" and s["failsafe"] == "none" for s in rig.status(t0 + 0.5)):
+        flown = rig.status(t0 + 0.5)
+        if flown and all(s["mode"] == "AUTO" and s["failsafe"] == "none" for s in flown):
             return
         ABORTED.append(time.monotonic())
     raise RuntimeError(f"could not fly {seconds:g} s of AUTO without a failsafe; {rig.tails()}")
@@ -95,8 +95,9 @@ def restart_times(rig: Rig, runs: int, seconds: float, mission) -> dict[str, lis
         out.setdefault("mode_after", []).append(s.mode_after)
         print(f"# run {i}: autopilot up {r.to_up:.2f} s, HEARTBEAT {r.to_heartbeat:.2f} s, boot text "
               f"{r.to_boot_text:.2f} s, mission intact {done - r.spawn:.2f} s; simulator: {s.first_failsafe} "
-              f"{s.to_failsafe:.2f} s, link_lost {s.to_link_lost:.2f} s, first state {s.spawn_to_state:.2f} s, "
-              f"back {s.state_to_back * 1e3:.0f} ms after it, flying {s.spawn_to_tracking:.2f} s ({s.mode_after})",
+              f"{s.to_failsafe:.2f} s, link_lost {s.to_link_lost:.2f} s; new one: its first state taken "
+              f"{s.spawn_to_epoch:.2f} s, controller running {s.spawn_to_back:.2f} s, flying {s.spawn_to_tracking:.2f} s "
+              f"({s.mode_after})",
               file=sys.stderr, flush=True)
     return out
 
@@ -121,10 +122,11 @@ def kill_points(rig: Rig, n: int, seed: int) -> dict:
               f"({verdict})", file=sys.stderr, flush=True)
     missions = [survey_mission(200), survey_mission(200, spacing=26.0)]
     current = rig.mission_intact(missions[0])[1]
+    points = [200] + [rng.randint(1, 199) for _ in range(n - 1)]    # 200: the last item sent, no ACK yet
     for k in range(2 * n):
         new = missions[1] if current == missions[0] else missions[0]
         acked = k % 2 == 1
-        kill = kill_in_upload(rig, new, None if acked else rng.randint(1, 200))
+        kill = kill_in_upload(rig, new, None if acked else points[k // 2])
         r = rig.restart_autopilot(kill.pid)
         check_boot(rig, r, kill.pid)
         t0 = time.monotonic()
@@ -180,14 +182,14 @@ def main(argv=None) -> int:
         print(row("simulator kill -9 → first failsafe "
                   f"({', '.join(sorted(set(times['first_failsafe'])))})", times["to_failsafe"]))
         print(row("  → link_lost failsafe", times["to_link_lost"]))
-        print(row("new simulator started → its first state", times["spawn_to_state"]))
-        print(row("  first state → controller running again (`fresh state again`)", times["state_to_back"], "ms"))
+        print(row("new simulator started → its first state taken (`vehicle clock restarted`)", times["spawn_to_epoch"]))
+        print(row("  → controller running again (`fresh state again`)", times["spawn_to_back"]))
         print(row("new simulator started → first status line flying (active, failsafe none; "
                   f"{', '.join(sorted(set(times['mode_after'])))})", times["spawn_to_tracking"]))
     if points:
         print("\n| kill point | kills | outcome after the restart |\n|---|---|---|")
         for key, what in (("param", "PARAM_SET burst (1–48 sent without waiting), kill after the last"),
-                          ("upload", "200-item upload, kill after item k (1–200) went out"),
+                          ("upload", "200-item upload, kill after item k went out (k = 200 once: the last, before its ACK; then 1–199)"),
                           ("acked", "200-item upload, kill right after its MISSION_ACK")):
             counts = points[key]
             print(f"| {what} | {sum(counts.values())} | "

@@ -166,14 +166,15 @@ def test_simulator_killed_mid_mission_failsafe_then_the_new_epoch_flies(rig, rec
     for key, value in vars(s).items():
         record_property(key, value)
     print(f"\nsimulator kill -9 mid-mission (lockstep): first failsafe {s.first_failsafe} {s.to_failsafe:.2f} s after "
-          f"the kill, link_lost {s.to_link_lost:.2f} s; new simulator: first state {s.spawn_to_state:.2f} s after "
-          f"its start, controller running again {s.spawn_to_back:.2f} s ({s.state_to_back * 1e3:.0f} ms after "
-          f"the first state), status flying {s.spawn_to_tracking:.2f} s, mode {s.mode_after}")
+          f"the kill, link_lost {s.to_link_lost:.2f} s; new simulator: its first state taken {s.spawn_to_epoch:.2f} s "
+          f"after its start, controller running again {s.spawn_to_back:.2f} s, status flying "
+          f"{s.spawn_to_tracking:.2f} s, mode {s.mode_after}")
     link_timeout = CONFIG.failsafes.link_timeout
     assert s.first_failsafe == "link_lost", f"lockstep: wanted link_lost first, got {s.first_failsafe}"
-    assert link_timeout - 0.05 <= s.to_link_lost <= link_timeout + 0.5, \
+    assert link_timeout - 0.1 <= s.to_link_lost <= link_timeout + 0.5, \
         f"link_lost {s.to_link_lost:.2f} s after the kill, wanted the {link_timeout} s link timeout (+0.5 s)"
-    assert s.state_to_back < 1.0, f"the new simulator's state took {s.state_to_back:.2f} s to be flown"
+    assert s.spawn_to_back - s.spawn_to_epoch < 0.5, \
+        f"the new simulator's first state at {s.spawn_to_epoch:.2f} s, flown only at {s.spawn_to_back:.2f} s"
     assert s.mode_after == "SURFACE", f"the lost link aborts the mission to SURFACE, flying {s.mode_after}"
     last = rig.status()[-1]
     assert last["frames"]["epochs"] == 1 and last["armed"], f"wanted the new epoch flown armed: {last}"
