@@ -10,6 +10,8 @@ share a file:
         mission.json    the mission accepted over MAVLink
         signing.key     the MAVLink signing key set by SETUP_SIGNING (mode 0600)
         signing.json    the last signing timestamp, so it never goes backwards
+        *.bak           the previous good copy of params.json and mission.json (autopilot.config.statefile)
+        running.json    the lock of the autopilot using the directory, empty after a clean stop
 
 `auv-autopilot --state-dir DIR` chooses another directory; `--params FILE` and
 `--mission-store FILE` name one file explicitly (docs/autopilot.md, "State directory").
@@ -27,6 +29,7 @@ PARAMS_FILE = "params.json"
 MISSION_FILE = "mission.json"
 SIGNING_KEY_FILE = "signing.key"
 SIGNING_TIMESTAMP_FILE = "signing.json"
+RUN_MARKER = "running.json"     # the lock and clean-stop marker (autopilot.runtime.boot)
 
 
 def xdg_state_home(environ: Mapping[str, str] = os.environ) -> Path:
@@ -63,6 +66,13 @@ class StateFiles:
     @property
     def uses_directory(self) -> bool:
         return self.params.parent == self.directory or self.mission.parent == self.directory
+
+    @property
+    def marker(self) -> Path:
+        """The run marker and lock: in the state directory, or beside an explicit --params."""
+        if self.uses_directory:
+            return self.directory / RUN_MARKER
+        return self.params.with_name(f"{self.params.name}.{RUN_MARKER}")
 
     def describe(self) -> str:
         """One line for the start-up event."""

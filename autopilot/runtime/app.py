@@ -40,6 +40,7 @@ from autopilot.mission.runner import MissionRunner
 from autopilot.mission.store import MissionStore
 from autopilot.mission.trajectory_file import TrajectoryMission
 from autopilot.requests import Event, Severity
+from autopilot.runtime.boot import BootReport
 from autopilot.runtime.clock import LockstepClock, WallClock
 from autopilot.runtime.ground import GroundSegment
 from autopilot.runtime.loops import ControlLoops
@@ -77,6 +78,7 @@ class AppOptions:
     signing: SigningSetup | None = None  # MAVLink 2 signing on the GCS links (None: off)
     params_path: Path | None = None    # where PARAM_SET values persist (None: not saved)
     mission_store: Path | None = None  # where a mission accepted over MAVLink persists (None: not saved)
+    boot: BootReport | None = None     # what the start found (runtime/boot.py): the GCS greeting
 
 
 class AutopilotApp:
@@ -120,8 +122,14 @@ class AutopilotApp:
             self.link.on_lockstep = self.scheduler.notify_state
         self.status = StatusPrinter(self.supervisor, self.link, self.scheduler, options.status_interval,
                                     gcs=lambda: self.ground.link_stats() if self.ground is not None else {})
-        for event in self.runner.load():
+        boot = options.boot or BootReport()
+        loaded = self.runner.load()
+        for event in [*boot.problems, *loaded]:
             self.emit(event)
+        summary = boot.summary(len(self.runner.items), arm=options.arm)
+        self.emit(summary)
+        #: what each GCS link is told at its first GCS HEARTBEAT and on PARAM_REQUEST_LIST
+        self.greeting = (summary, *boot.problems, *(e for e in loaded if e.severity <= Severity.WARNING))
         if mission is not None and isinstance(controller, TrackingController):
             for v in check_gain_conditions(controller.params, mission.reference.max_speed):
                 self.emit(Event.warning(f"WARNING {v.message} ({mission.reference.max_speed:g} m/s)"))
@@ -177,6 +185,7 @@ class AutopilotApp:
                                     self.scheduler, self._on_params, sysid=self.sysid, compid=self.opt.compid,
                                     params_path=self.opt.params_path, tlog_path=self.opt.tlog_path,
                                     signing=self.opt.signing)
+        self.ground.service.greeting = self.greeting
         self.ground.watch()
         self.link.watch()
         self.emit(Event(f"autopilot up: {self.opt.transport} {self.opt.vehicle_link}, "

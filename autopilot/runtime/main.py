@@ -15,9 +15,10 @@ from autopilot.links.factory import KINDS
 from autopilot.links.faults import FAULTS_HELP, fault_spec
 from autopilot.links.gcs.link import DEFAULT_GCS_URL
 from autopilot.links.gcs.signing import SigningError, SigningSetup, TimestampStore, load_key
-from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_overrides
+from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_saved_parameters
 from autopilot.mission.trajectory_file import load_trajectory_mission
 from autopilot.runtime.app import AppOptions, AutopilotApp
+from autopilot.runtime.boot import RunMarker, StateDirectoryInUse, boot_report
 
 
 log = logging.getLogger("auv.autopilot")
@@ -91,20 +92,6 @@ def main(argv=None) -> int:
         return 2
     sysid = args.sysid if args.sysid is not None else args.vehicle_id
     files = state_files(sysid, args.state_dir, args.params, args.mission_store)
-    try:
-        base = load_autopilot_config(args.config)
-        profiles = profiles_for(args.config)   # every profile read and checked now, never on the event loop
-        overrides = load_overrides(files.params)
-        if args.profile is not None:     # the command line wins over a saved CTL_PROFILE
-            base = base.with_values({PROFILE_PARAM: args.profile})
-            overrides.pop(PROFILE_SPEC.name, None)
-        params = ParamTable(base)
-        applied = params.apply_overrides(overrides, str(files.params))
-        config = params.config
-        mission = load_trajectory_mission(args.mission) if args.mission else None
-    except ConfigError as exc:
-        print(f"auv-autopilot: configuration error: {exc}", file=sys.stderr)
-        return 2
     if files.uses_directory:
         try:
             files.directory.mkdir(parents=True, exist_ok=True)
@@ -112,23 +99,46 @@ def main(argv=None) -> int:
             print(f"auv-autopilot: cannot create the state directory {files.directory}: "
                   f"{exc.strerror or exc} (choose another with --state-dir)", file=sys.stderr)
             return 2
+    try:        # one autopilot per state directory; an unclean previous stop is reported (boot.py)
+        marker = RunMarker.acquire(files.marker)
+    except StateDirectoryInUse as exc:
+        print(f"auv-autopilot: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"auv-autopilot: cannot create the run marker {files.marker}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    try:
+        base = load_autopilot_config(args.config)
+        profiles = profiles_for(args.config)   # every profile read and checked now, never on the event loop
+        saved = load_saved_parameters(files.params)    # a damaged file: its previous copy, else defaults
+        overrides = dict(saved.value or {})
+        if args.profile is not None:     # the command line wins over a saved CTL_PROFILE
+            base = base.with_values({PROFILE_PARAM: args.profile})
+            overrides.pop(PROFILE_SPEC.name, None)
+        params = ParamTable(base)
+        applied, rejected = params.apply_saved(overrides, str(saved.source or files.params))
+        config = params.config
+        mission = load_trajectory_mission(args.mission) if args.mission else None
+    except ConfigError as exc:
+        print(f"auv-autopilot: configuration error: {exc}", file=sys.stderr)
+        return marker.stopped(2)
     for line in start_report(files, applied, legacy_files(args.config)):
         log.warning(line) if line.startswith("WARNING") else log.info(line)
     try:
         signing = signing_setup(args, files)
     except SigningError as exc:
         print(f"auv-autopilot: signing: {exc}", file=sys.stderr)
-        return 2
+        return marker.stopped(2)
     if args.zenoh_config is not None:
         if args.transport != "zenoh":
             print("auv-autopilot: --zenoh-config goes with --transport zenoh", file=sys.stderr)
-            return 2
+            return marker.stopped(2)
         from autopilot.links.zenoh_link import ZenohConfigError, load_zenoh_config
         try:
             load_zenoh_config(args.zenoh_config)      # checked now: never a half-started process
         except ZenohConfigError as exc:
             print(f"auv-autopilot: {exc}", file=sys.stderr)
-            return 2
+            return marker.stopped(2)
     options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, faults=args.faults,
                          zenoh_config=args.zenoh_config,
                          lockstep=args.lockstep,
@@ -137,15 +147,16 @@ def main(argv=None) -> int:
                          gcs_urls=(args.gcs or ([] if args.gcs_trusted else [DEFAULT_GCS_URL])) + args.gcs_trusted,
                          signing=signing, sysid=args.sysid, compid=args.compid,
                          tlog_path=args.tlog, params_path=files.params, mission_store=files.mission)
+    options.boot = boot_report(marker, saved, len(applied), rejected)
     app = AutopilotApp(config, mission, options, params, controller_for=profiles.controller_for)
     try:
-        return asyncio.run(app.run())
+        return marker.stopped(asyncio.run(app.run()))     # an exception escaping here: an unclean stop
     except OSError as exc:
         print(f"auv-autopilot: cannot open a link (vehicle {args.vehicle_link}, GCS "
               f"{', '.join(options.gcs_urls)}): {exc}", file=sys.stderr)
-        return 2
+        return marker.stopped(2)
     except KeyboardInterrupt:
-        return 0
+        return marker.stopped(0)
 
 
 def signing_setup(args, files) -> SigningSetup:
