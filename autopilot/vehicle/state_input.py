@@ -12,7 +12,12 @@ Each frame is classified before the controller sees it:
 - **out of order**: older than the last accepted frame (same epoch) → dropped and counted;
 - **future**: further ahead of the last accepted frame (same epoch) than the vehicle can have
   run — more than `restart_jump` in lockstep (the vehicle steps one period per answer), more
-  than the wall time since that frame plus `restart_jump` otherwise → dropped and counted;
+  than the wall time since that frame plus `restart_jump` otherwise → dropped and counted,
+  unless it is the RESYNC_FRAMES-th of a run of future frames consistent with one another
+  (each no further ahead of the one before than the time between them allows): then the
+  vehicle really is that far ahead — we were stalled longer than the socket buffer holds,
+  and read old frames before the fresh ones — and it is accepted. A lone frame stamped ahead
+  (damaged, forged) never becomes the reference that would lock out the real ones;
 - **accepted**, with `lost` frames counted from the gap to the previous one in periods.
 """
 
@@ -27,6 +32,7 @@ import numpy as np
 from autopilot.frames import StateFrame
 
 QUAT_TOLERANCE = 1e-3
+RESYNC_FRAMES = 3           # consistent future frames in a row that move the reference forward
 
 
 class Verdict(enum.Enum):
@@ -61,6 +67,9 @@ class StateInput:
     counters: StateCounters = field(default_factory=StateCounters)
     last: StateFrame | None = None
     last_wall: float | None = None      # wall time the last frame was accepted (when given)
+    _ahead: StateFrame | None = None    # the latest future frame, and the wall time it came
+    _ahead_wall: float | None = None
+    _ahead_run: int = 0                 # consistent future frames in a row, up to _ahead
 
     def classify(self, frame: StateFrame, now: float | None = None) -> tuple[Verdict, StateFrame | None]:
         """(verdict, the frame to use: renormalised quaternion) — None when dropped. `now`: wall
@@ -92,15 +101,12 @@ class StateInput:
         if frame.time_usec < last.time_usec:
             self.counters.out_of_order += 1
             return Verdict.OUT_OF_ORDER, None
-        ahead = (frame.time_usec - last.time_usec) * 1e-6
-        if frame.lockstep:
-            future = ahead > self.restart_jump
+        if self._beyond(frame, last, self.last_wall, now):
+            if not self._resynced(frame, now):
+                self.counters.future += 1
+                return Verdict.FUTURE, None
         else:
-            future = now is not None and self.last_wall is not None and \
-                ahead > (now - self.last_wall) + self.restart_jump
-        if future:
-            self.counters.future += 1
-            return Verdict.FUTURE, None
+            self._ahead, self._ahead_run = None, 0
         gap = (frame.time_usec - last.time_usec) * 1e-6 / self.period
         if gap > 1.5:
             self.counters.lost += int(round(gap)) - 1
@@ -108,3 +114,23 @@ class StateInput:
         self.last = frame
         self.last_wall = now
         return Verdict.ACCEPTED, frame
+
+    def _beyond(self, frame: StateFrame, ref: StateFrame, ref_wall: float | None, now: float | None) -> bool:
+        """`frame` further ahead of `ref` than the vehicle can have run since."""
+        ahead = (frame.time_usec - ref.time_usec) * 1e-6
+        if frame.lockstep:
+            return ahead > self.restart_jump
+        return now is not None and ref_wall is not None and ahead > (now - ref_wall) + self.restart_jump
+
+    def _resynced(self, frame: StateFrame, now: float | None) -> bool:
+        """Count `frame` into the run of consistent future frames; True when the run is long
+        enough to believe (the run is then over)."""
+        prev = self._ahead
+        consistent = prev is not None and prev.epoch == frame.epoch and frame.time_usec > prev.time_usec \
+            and not self._beyond(frame, prev, self._ahead_wall, now)
+        self._ahead_run = self._ahead_run + 1 if consistent else 1
+        self._ahead, self._ahead_wall = frame, now
+        if self._ahead_run < RESYNC_FRAMES:
+            return False
+        self._ahead, self._ahead_run = None, 0
+        return True

@@ -11,7 +11,7 @@ import pytest
 
 from autopilot.frames import StateFrame
 from autopilot.links.faults import FaultSpec, FaultyWire
-from autopilot.vehicle.state_input import StateInput, Verdict
+from autopilot.vehicle.state_input import RESYNC_FRAMES, StateInput, Verdict
 
 
 def wire():
@@ -130,3 +130,33 @@ def test_future_stamped_frames_never_reach_the_controller():
     assert rt.classify(state(110.0, lockstep=False), now=13.0)[0] is Verdict.FUTURE
     assert rt.classify(state(0.5, epoch=2, lockstep=False), now=13.1)[0] is Verdict.NEW_EPOCH, \
         "a restarted vehicle is a new epoch, not a stale frame"
+
+
+def test_after_a_stall_longer_than_the_socket_buffer_the_fresh_frames_are_taken_again():
+    """Stalled 5 s (SIGSTOP, a long computation on the loop), the autopilot first reads the
+    old frames the socket kept, then fresh ones 5 s ahead of them: every fresh frame used to be
+    'future' for ever (the reference never moved), with stale_state and link_lost failsafes
+    alternating. A run of RESYNC_FRAMES consistent fresh frames moves the reference forward."""
+    si = StateInput(period=0.01)
+    wall = 0.0
+    for k in range(100):                                  # 1 s of normal flight
+        wall = 0.01 * k
+        assert si.classify(state(wall, lockstep=False), now=wall)[0] is Verdict.ACCEPTED
+    wall = 6.0                                            # back after a 5 s stall
+    for k in range(1, 21):                                # what the socket kept: 0.2 s of old frames
+        assert si.classify(state(0.99 + 0.01 * k, lockstep=False), now=wall + 1e-4 * k)[0] is Verdict.ACCEPTED
+    verdicts = [si.classify(state(6.0 + 0.01 * k, lockstep=False), now=wall + 0.003 + 0.01 * k)[0]
+                for k in range(10)]
+    assert verdicts[:RESYNC_FRAMES - 1] == [Verdict.FUTURE] * (RESYNC_FRAMES - 1)
+    assert set(verdicts[RESYNC_FRAMES - 1:]) == {Verdict.ACCEPTED}, verdicts
+
+
+def test_a_lone_frame_stamped_ahead_never_moves_the_reference():
+    si = StateInput(period=0.01)
+    for k in range(50):
+        si.classify(state(0.01 * k, lockstep=False), now=0.01 * k)
+    for k in range(50, 80):                    # a far-future frame between each two real ones
+        assert si.classify(state(1e3 + k, lockstep=False), now=0.01 * k)[0] is Verdict.FUTURE
+        assert si.classify(state(0.01 * k, lockstep=False), now=0.01 * k + 1e-4)[0] is Verdict.ACCEPTED
+    for k in range(RESYNC_FRAMES + 2):         # inconsistent future frames (jumping about) neither
+        assert si.classify(state(5e3 * (1 + k % 2) + k, lockstep=False), now=0.8 + 1e-3 * k)[0] is Verdict.FUTURE
