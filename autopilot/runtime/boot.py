@@ -155,10 +155,12 @@ class BootReport:
         return Event(f"Booted: {state}; {kept}", Severity.INFO)
 
 
-def boot_report(marker: RunMarker, saved: Loaded, applied: int, rejected: list[str]) -> BootReport:
+def boot_report(marker: RunMarker, saved: Loaded, applied: int, rejected: list[str],
+                damaged: list[str] = ()) -> BootReport:
     """The boot report of a start: the marker's verdict on the previous stop, what became of a
     damaged saved-parameters file (its previous copy: WARNING; none left, the configuration's
-    values fly: CRITICAL) and each saved value the configuration refused (WARNING)."""
+    values fly: CRITICAL), each saved value the configuration refused (WARNING) and what other
+    damaged state files became (`damaged`, WARNING)."""
     problems = []
     if marker.lock_problem:
         problems.append(Event.warning(f"WARNING {marker.lock_problem}"))
@@ -166,4 +168,5 @@ def boot_report(marker: RunMarker, saved: Loaded, applied: int, rejected: list[s
     if text:
         problems.append(Event.critical(f"CRITICAL {text}") if saved.lost else Event.warning(f"WARNING {text}"))
     problems += [Event.warning(f"WARNING saved parameter skipped: {reason}") for reason in rejected]
+    problems += [Event.warning(f"WARNING {text}") for text in damaged]
     return BootReport(marker.previous, applied, problems)

@@ -23,7 +23,7 @@ import numpy as np
 from autopilot.config import AutopilotConfig
 from autopilot.links.gcs.link import GcsLink, Tlog
 from autopilot.links.gcs.params import ParamTable
-from autopilot.links.gcs.signing import SAVE_PERIOD, SigningError, SigningSetup, now_timestamp, write_key
+from autopilot.links.gcs.signing import SAVE_PERIOD, SigningSetup, now_timestamp, write_key
 from autopilot.links.gcs.service import GcsService
 from autopilot.links.gcs.telemetry import Snapshot
 from autopilot.mission.progress import ProgressEvent
@@ -46,7 +46,7 @@ class GroundSegment:
         self._last_vehicle_time = 0.0
         self._tlog = Tlog(tlog_path, self._tlog_time) if tlog_path is not None else None
         sg = self.signing
-        timestamp = sg.timestamps.boot() if sg.timestamps is not None else now_timestamp()
+        timestamp = sg.boot_timestamp if sg.boot_timestamp is not None else now_timestamp()
         self.links = [GcsLink(url, sysid, compid, self._tlog, signing_key=sg.key, signing_timestamp=timestamp,
                               link_id=i, trusted=url in sg.trusted) for i, url in enumerate(urls)]
         self.service = GcsService(self.links, config, params, supervisor, self.snapshot, on_params,
@@ -92,7 +92,7 @@ class GroundSegment:
             self._next_timestamp_save = now + SAVE_PERIOD
             try:
                 store.save(self.signing_timestamp())
-            except (OSError, SigningError) as exc:
+            except OSError as exc:
                 self.service.statustext(f"WARNING signing timestamp not saved to {store.path}: {exc}",
                                         Severity.WARNING)
 

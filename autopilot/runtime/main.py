@@ -125,7 +125,7 @@ def main(argv=None) -> int:
     for line in start_report(files, applied, legacy_files(args.config)):
         log.warning(line) if line.startswith("WARNING") else log.info(line)
     try:
-        signing = signing_setup(args, files)
+        signing, timestamp_problem = signing_setup(args, files)
     except SigningError as exc:
         print(f"auv-autopilot: signing: {exc}", file=sys.stderr)
         return marker.stopped(2)
@@ -147,7 +147,8 @@ def main(argv=None) -> int:
                          gcs_urls=(args.gcs or ([] if args.gcs_trusted else [DEFAULT_GCS_URL])) + args.gcs_trusted,
                          signing=signing, sysid=args.sysid, compid=args.compid,
                          tlog_path=args.tlog, params_path=files.params, mission_store=files.mission)
-    options.boot = boot_report(marker, saved, len(applied), rejected)
+    options.boot = boot_report(marker, saved, len(applied), rejected,
+                               [timestamp_problem] if timestamp_problem else [])
     app = AutopilotApp(config, mission, options, params, controller_for=profiles.controller_for)
     try:
         return marker.stopped(asyncio.run(app.run()))     # an exception escaping here: an unclean stop
@@ -159,10 +160,11 @@ def main(argv=None) -> int:
         return marker.stopped(0)
 
 
-def signing_setup(args, files) -> SigningSetup:
+def signing_setup(args, files) -> tuple[SigningSetup, str | None]:
     """The signing key (--signing-key FILE, else the one a SETUP_SIGNING saved in the state
-    directory, else none), where a new one persists and the timestamp file; SigningError names
-    the file when a key cannot be used."""
+    directory, else none), where a new one persists, the timestamp file and where this boot's
+    timestamps start; and what was wrong with a damaged timestamp file (None: nothing).
+    SigningError names the file when a key cannot be used."""
     saved = files.signing_key
     key = None
     if args.signing_key is not None:
@@ -174,8 +176,10 @@ def signing_setup(args, files) -> SigningSetup:
     elif saved.exists():
         key = load_key(saved)
         log.info(f"signing on: key from {saved} (set by SETUP_SIGNING)")
-    return SigningSetup(key=key, key_path=saved, timestamps=TimestampStore(files.signing_timestamp),
-                        trusted=frozenset(args.gcs_trusted))
+    store = TimestampStore(files.signing_timestamp)
+    boot_timestamp, problem = store.boot()
+    return SigningSetup(key=key, key_path=saved, timestamps=store, boot_timestamp=boot_timestamp,
+                        trusted=frozenset(args.gcs_trusted)), problem
 
 
 if __name__ == "__main__":

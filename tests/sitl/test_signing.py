@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from auv_tools.sitl_pair import free_port
-from autopilot.links.gcs.signing import EPOCH_2015, now_timestamp
+from autopilot.links.gcs.signing import EPOCH_2015, TimestampStore, now_timestamp
 from autopilot.mission.items import GeodeticOrigin, waypoint_item
 from ground_vehicle import GroundVehicle, auv
 from test_gcs import AUTOPILOT, Gcs, M, Pair
@@ -256,10 +256,10 @@ def test_setup_signing_only_over_a_signed_or_trusted_link_and_it_persists(tmp_pa
 def test_the_signing_timestamp_never_goes_backwards_across_restarts(tmp_path):
     path = key_file(tmp_path, "vehicle.key", KEY.hex())
     ahead = now_timestamp() + 3600 * 100_000                    # saved by a boot whose clock ran an hour ahead
-    (tmp_path / "signing.json").write_text(json.dumps({"timestamp": ahead}))
+    TimestampStore(tmp_path / "signing.json").save(ahead)
     seen = []
     for _ in range(2):
-        saved = json.loads((tmp_path / "signing.json").read_text())["timestamp"]
+        saved = TimestampStore(tmp_path / "signing.json").load().value
         pair = Pair(tmp_path, "--signing-key", str(path))
         try:
             pair.gcs.close()
@@ -277,7 +277,7 @@ def test_the_signing_timestamp_never_goes_backwards_across_restarts(tmp_path):
             pair.stop_autopilot()
         finally:
             pair.close()
-        saved = json.loads((tmp_path / "signing.json").read_text())["timestamp"]
+        saved = TimestampStore(tmp_path / "signing.json").load().value
         assert saved >= seen[-1][1], f"saved timestamp {saved} behind the last one sent {seen[-1][1]}"
     assert seen[0][0] >= ahead + 60 * 100_000, \
         f"first boot started at {seen[0][0]}, not a minute past the saved {ahead}"

@@ -89,18 +89,32 @@ def test_timestamps_start_at_the_clock_or_past_what_was_saved(tmp_path):
     unix = EPOCH_2015 + 1000.0
     now = now_timestamp(unix)
     assert now == 1000 * 100_000
-    assert store.boot(unix) == now, "no saved value: the clock"
+    assert store.boot(unix) == (now, None), "no saved value: the clock"
     store.save(now - 5)
-    assert store.boot(unix) == now, "a clock past the saved value: the clock (no drift on quick restarts)"
+    assert store.boot(unix) == (now, None), "a clock past the saved value: the clock (no drift on quick restarts)"
     store.save(now + 10)
-    assert store.boot(unix) == now + 10 + BOOT_MARGIN, "a clock behind the saved value: a minute past it"
-    assert json.loads(store.path.read_text()) == {"timestamp": now + 10}
-    store.path.write_text("{broken")
-    with pytest.raises(SigningError, match="signing.json"):
-        store.boot(unix)
-    store.path.write_text(json.dumps({"timestamp": -1}))
-    with pytest.raises(SigningError, match="non-negative integer"):
-        store.load()
+    assert store.boot(unix) == (now + 10 + BOOT_MARGIN, None), "a clock behind the saved value: a minute past it"
+    assert store.load().value == now + 10
+
+
+def test_a_damaged_timestamp_file_falls_back_to_its_previous_copy_never_stops_the_boot(tmp_path):
+    """The timestamp is a state file like the others (statefile.py): a damaged one is kept aside,
+    the previous copy put back; with none left the boot goes on a minute past the clock."""
+    store = TimestampStore(tmp_path / "signing.json")
+    unix = EPOCH_2015 + 1000.0
+    now = now_timestamp(unix)
+    store.save(now + 10)
+    store.save(now + 20)                       # signing.json.bak holds now + 10
+    store.path.write_text(store.path.read_text().replace(str(now + 20), str(now + 99)))   # checksum broken
+    start, problem = store.boot(unix)
+    assert start == now + 10 + BOOT_MARGIN, "the previous good copy decides"
+    assert "checksum" in problem and "signing.json" in problem and "restored" in problem, problem
+    assert list(tmp_path.glob("signing.json.damaged-*")), "the damaged bytes are kept"
+    for broken in ("{broken", json.dumps({"timestamp": -1})):
+        store.path.write_text(broken)
+        store.path.with_name("signing.json.bak").unlink(missing_ok=True)
+        start, problem = store.boot(unix)
+        assert start == now + BOOT_MARGIN and "a minute past the clock" in problem, problem
 
 
 def test_all_zero_key_and_timestamp_disable():

@@ -21,17 +21,18 @@ would make every genuine frame of that stream "old" (the C library checks the si
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import re
 import stat
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from autopilot.config.statefile import (DamagedStateFile, Loaded, load_state, parse_json, read_text,  # noqa: E402
+                                        sealed_json, unseal_json, write_atomic)
 
 UNSIGNED_ALLOWED = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
 """Message ids accepted unsigned on a signed link."""
@@ -75,8 +76,9 @@ def load_key(path: str | Path) -> bytes:
 
 
 def write_key(path: str | Path, key: bytes) -> None:
-    """Store a key (hex) readable by its owner only, atomically."""
-    _atomic_write(Path(path), key.hex() + "\n", mode=0o600)
+    """Store a key (hex) readable by its owner only (mkstemp makes it 0600), atomically; no
+    previous copy is kept: a replaced key must not linger on disk."""
+    write_atomic(Path(path), key.hex() + "\n", keep_previous=False)
 
 
 def now_timestamp(unix: float | None = None) -> int:
@@ -85,34 +87,49 @@ def now_timestamp(unix: float | None = None) -> int:
     return int(max(unix - EPOCH_2015, 0.0) * 100_000)
 
 
+_WHAT = "signing timestamp file"
+
+
 class TimestampStore:
-    """The last signing timestamp, persisted: `boot()` is where this boot starts, `save(ts)`
-    records progress (atomically; a damaged file is an error naming it)."""
+    """The last signing timestamp, persisted as the other state files are
+    (autopilot/config/statefile.py: atomic, the previous copy kept, sealed by a checksum):
+    `boot()` is where this boot starts, `save(ts)` records progress."""
+
+    FORMAT, VERSION = "auv-signing-timestamp", 1
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
 
-    def load(self) -> int | None:
-        try:
-            data = json.loads(self.path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            return None
-        except (OSError, json.JSONDecodeError) as exc:
-            raise SigningError(f"{self.path}: cannot read the signing timestamp ({exc})") from None
-        ts = data.get("timestamp") if isinstance(data, dict) else None
+    def _read(self, path: Path) -> int:
+        data = parse_json(path, read_text(path, _WHAT), _WHAT)
+        if not isinstance(data, dict) or data.get("format") != self.FORMAT or data.get("version") != self.VERSION:
+            raise DamagedStateFile(f"{path}: not a signing timestamp file ({self.FORMAT} version {self.VERSION})")
+        ts = unseal_json(path, data, _WHAT).get("timestamp")
         if not isinstance(ts, int) or isinstance(ts, bool) or ts < 0:
-            raise SigningError(f"{self.path}: the signing timestamp must be a non-negative integer")
+            raise DamagedStateFile(f"{path}: the signing timestamp must be a non-negative integer")
         return ts
 
-    def boot(self, unix: float | None = None) -> int:
-        """Where this boot's timestamps start: the clock when it is past the saved value (what we
-        sent after the last save was stamped before now), else a minute past the saved value."""
-        saved = self.load()
+    def load(self) -> Loaded[int]:
+        """The saved timestamp; a damaged file is kept aside and its previous copy used."""
+        return load_state(self.path, self._read)
+
+    def boot(self, unix: float | None = None) -> tuple[int, str | None]:
+        """(where this boot's timestamps start, a warning or None). The clock when it is past the
+        saved value (what we sent after the last save was stamped before now), else a minute
+        past the saved value; with the file damaged beyond its previous copy, a minute past the
+        clock, and a warning: peers that saw later timestamps refuse ours until they catch up."""
+        loaded = self.load()
         now = now_timestamp(unix)
-        return now if saved is None or now > saved else saved + BOOT_MARGIN
+        problem = loaded.problem("signing timestamp restored",
+                                 "signing timestamps start a minute past the clock and may be behind "
+                                 "what ground stations saw")
+        if loaded.value is None:
+            return (now + BOOT_MARGIN if loaded.lost else now), problem
+        return (now if now > loaded.value else loaded.value + BOOT_MARGIN), problem
 
     def save(self, timestamp: int) -> None:
-        _atomic_write(self.path, json.dumps({"timestamp": int(timestamp)}) + "\n")
+        write_atomic(self.path, sealed_json({"format": self.FORMAT, "version": self.VERSION,
+                                             "timestamp": int(timestamp)}))
 
 
 def is_disable_key(key: bytes, initial_timestamp: int) -> bool:
@@ -129,6 +146,7 @@ class SigningSetup:
     key: bytes | None = None
     key_path: Path | None = None
     timestamps: TimestampStore | None = None
+    boot_timestamp: int | None = None   # where this boot's timestamps start (None: the clock)
     trusted: frozenset[str] = field(default_factory=frozenset)
 
 
@@ -158,21 +176,3 @@ class SignedMAVLink(mavlink2.MAVLink):
         signing.stream_timestamps[stream] = timestamp
         signing.timestamp = max(signing.timestamp, timestamp)
         return True
-
-
-def _atomic_write(path: Path, text: str, mode: int = 0o644) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, mode)
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
