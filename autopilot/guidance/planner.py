@@ -13,6 +13,7 @@ leg from the vehicle, or the way home, can be: validation rejects the others) fi
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -27,13 +28,30 @@ class PlanError(ValueError):
 
 
 # -- leg solving ----------------------------------------------------------------------------
+@functools.lru_cache(maxsize=8192)
+def _transition_end(length: float, ka: float, kb: float) -> tuple[float, float, float]:
+    """End pose of a curvature transition in its start frame. The leg solver evaluates the same
+    few transitions (into and out of the full turn rate) tens of thousands of times per
+    mission; each is a Gauss-Legendre quadrature, so they are computed once (a 200-item
+    mission planned in 5.5 s on the event loop, stalling the control loop)."""
+    return Segment(0.0, length, 0.0, 0.0, 0.0, ka, kb).end()
+
+
 def _end_pose(x, y, psi, pieces) -> tuple[float, float, float, float]:
     """Pose and length after (length, ka, kb) pieces, without building a path."""
     total = 0.0
     for L, ka, kb in pieces:
         if L <= 0:
             continue
-        x, y, psi = Segment(0.0, L, x, y, psi, ka, kb).end()
+        if ka != kb:
+            dx, dy, dpsi = _transition_end(L, ka, kb)
+            c, s = math.cos(psi), math.sin(psi)
+            x, y, psi = x + c * dx - s * dy, y + s * dx + c * dy, psi + dpsi
+        elif abs(ka) < 1e-12:                     # straight (closed form, as Segment.at)
+            x, y = x + L * math.cos(psi), y + L * math.sin(psi)
+        else:                                     # arc
+            end = psi + ka * L
+            x, y, psi = x + (math.sin(end) - math.sin(psi)) / ka, y - (math.cos(end) - math.cos(psi)) / ka, end
         total += L
     return x, y, psi, total
 

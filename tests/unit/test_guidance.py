@@ -217,3 +217,20 @@ def test_builders_are_smooth_and_keep_min_speed():
     assert min(np.linalg.norm(g.sample(t).xi - [-30, 20, 10]) for t in np.arange(0, 200, 0.05)) < 0.05
     v = refs["velocity"].sample(120.0).v
     assert abs(math.atan2(v[1], v[0]) + math.pi / 2) < 1e-6
+
+
+def test_the_leg_solvers_end_pose_is_the_paths_own():
+    """_end_pose (cached transitions, closed-form straights and arcs) lands where the Segments
+    the path is built of land, for turns of every size from any pose."""
+    from autopilot.guidance.planner import _end_pose, _turn_pieces
+    from autopilot.guidance.path import Segment
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        x, y, psi = rng.uniform(-100, 100), rng.uniform(-100, 100), rng.uniform(-math.pi, math.pi)
+        pieces = _turn_pieces(rng.uniform(-2 * math.pi, 2 * math.pi), 1 / rng.uniform(3, 20), rng.uniform(1, 8))
+        pieces = pieces + [(rng.uniform(0, 50), 0.0, 0.0)]
+        want = (x, y, psi)
+        for L, ka, kb in pieces:
+            want = Segment(0.0, L, *want, ka, kb).end() if L > 0 else want
+        got = _end_pose(x, y, psi, pieces)
+        assert np.allclose(got[:3], want, atol=1e-9), (pieces, got, want)
