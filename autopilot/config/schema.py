@@ -294,9 +294,11 @@ SECTIONS: tuple[Section, ...] = (
                                      "vehicle's limits: depth, range, loss of control (docs/autopilot.md, "
                                      "\"Failsafes and recovery\").",
             num("stale_state_timeout", "no fresh vehicle state for this long (clock in use) -> zero output, "
-                                       "then SURFACE; at least two control periods", 0.25, Range(0.01, 10.0),
+                                       "the mode kept; SURFACE after link_timeout without state; at least "
+                                       "two control periods", 0.25, Range(0.01, 10.0),
                 "s", mavlink="FS_STALE_TMO", mav_index=27),
-            num("link_timeout", "no frame at all from the vehicle for this long (wall clock) -> link lost",
+            num("link_timeout", "no frame at all from the vehicle for this long (wall clock) -> link lost, "
+                                "SURFACE; also how long a stale state may last before it aborts to SURFACE",
                 1.0, Range(0.05, 60.0), "s", mavlink="FS_LINK_TMO", mav_index=28),
             num("depth_max", "deeper than this -> the depth failsafe (depth_action); mission items deeper are "
                              "refused, arming below it too; 0 = off", 60.0, Range(0.0, 11000.0), "m",

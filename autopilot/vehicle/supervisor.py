@@ -336,7 +336,8 @@ class Supervisor:
             self._event(f"vehicle clock restarted (epoch {frame.epoch}); controller and mission clock reset")
             self.core.reset()
         elif self.view.lockstep and gap is not None and gap > self.config.failsafes.stale_state_timeout:
-            self.enter_failsafe(Failsafe.STALE_STATE, f"state gap of {gap:.3f} s")
+            self.enter_failsafe(Failsafe.STALE_STATE, f"state gap of {gap:.3f} s",
+                                long=gap > self.config.failsafes.link_timeout)
         if self.home_ned is None:
             self.home_ned = np.array(frame.xi, dtype=float)
         if self.modes.mode is Mode.AUTO:
@@ -358,8 +359,9 @@ class Supervisor:
     def check_state_age(self) -> None:
         """Real time, before each inner tick: a state older than the stale timeout stops the output."""
         age = self.view.state_age()
-        if not self.view.lockstep and math.isfinite(age) and age > self.config.failsafes.stale_state_timeout:
-            self.enter_failsafe(Failsafe.STALE_STATE, f"no fresh state for {age:.3f} s")
+        fs = self.config.failsafes
+        if not self.view.lockstep and math.isfinite(age) and age > fs.stale_state_timeout:
+            self.enter_failsafe(Failsafe.STALE_STATE, f"no fresh state for {age:.3f} s", long=age > fs.link_timeout)
 
     def check_link(self) -> bool:
         """Wall-clock housekeeping: True while the link is lost (the caller keeps sending zeros)."""
@@ -403,17 +405,27 @@ class Supervisor:
             self._event(f"{limit.value} failsafe: back within the limit"
                         + ("; select a mode to clear it" if limit in self.limits.latched else ""))
 
-    def enter_failsafe(self, reason: Failsafe, why: str) -> None:
+    def enter_failsafe(self, reason: Failsafe, why: str, long: bool = True) -> None:
+        """Zero output at once. A short stale state keeps the mode, flown again from where the
+        vehicle is when fresh state returns (a hiccup of the state feed must not abort a survey);
+        a long one (beyond FS_LINK_TMO) or a lost link aborts to SURFACE, latched: ArduPlane's
+        short and long failsafes, PX4's loss delay."""
         if self.core.failsafe is not reason:
-            self.emit(Event.critical(f"FAILSAFE {reason.value}: {why}; zero thrust and torque"))
+            kept = "" if long else (f"; {self.modes.mode.name} resumes if state is back within "
+                                    f"{self.config.failsafes.link_timeout:g} s")
+            self.emit(Event.critical(f"FAILSAFE {reason.value}: {why}; zero thrust and torque{kept}"))
+        if long and self.modes.failsafe_hold is None:
             self._failsafe_mode(reason.value, FailsafeAction.SURFACE)
         self.core.set_failsafe(reason)
 
     def _recovered(self) -> None:
-        """Fresh state after a stale/lost failsafe: fly the current mode from where we are."""
-        if self.modes.mode.flying:
-            self._fly(self.modes.mode)
+        """Fresh state after a stale/lost failsafe. After a long one, the failsafe's mode (SURFACE)
+        is flown from where the vehicle is now. After a short one the reference in force goes
+        on (the reset controller rejoins it): planning again could itself stall the loop past
+        the stale timeout."""
         if self.modes.failsafe_hold in (Failsafe.STALE_STATE.value, Failsafe.LINK_LOST.value):
+            if self.modes.mode.flying:
+                self._fly(self.modes.mode)
             self.modes.clear_failsafe()
 
     # -- the ground station's heartbeat --------------------------------------------------------------

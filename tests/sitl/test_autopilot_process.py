@@ -209,7 +209,7 @@ def test_killed_simulator_link_lost_then_new_epoch_flies(tmp_path):
     first, summary = read_log_record(spec.log, epoch=0)
     second, _ = read_log_record(spec.log, epoch=-1)
     assert summary.epochs == 2, f"wanted 2 epochs in the log, got {summary.epochs}"
-    # The lost link aborted the mission (docs/gcs.md: a stale or lost link → SURFACE, flown once
+    # The lost link aborted the mission (docs/gcs.md: a lost link → SURFACE, flown once
     # fresh state is back), so the new run flies SURFACE from where the new vehicle starts: its
     # rows begin at t = 0 at the scenario's initial position, and the errors are the new run's.
     assert second.t[0] < 1.0 and np.array_equal(second.xi[0], first.xi[0]), (

@@ -150,8 +150,27 @@ def test_real_time_stale_state_stops_the_output():
     sup.handle(SetMode(int(Mode.AUTO)))
     view.state = 0.3
     sup.check_state_age()
+    assert sup.core.failsafe is Failsafe.STALE_STATE, "zero output at once"
+    assert sup.mode is Mode.AUTO, "a short stale state keeps the mode"
+    assert any(t.startswith("FAILSAFE stale_state: no fresh state for 0.300 s") and "AUTO resumes" in t
+               for t in texts(events))
+    view.state = 1.2                                    # beyond FS_LINK_TMO (1 s): the long failsafe
+    sup.check_state_age()
     assert sup.core.failsafe is Failsafe.STALE_STATE and sup.mode is Mode.SURFACE
-    assert any(t.startswith("FAILSAFE stale_state: no fresh state for 0.300 s") for t in texts(events))
+
+
+def test_a_short_stale_state_resumes_the_mission_when_state_is_back():
+    sup, view, events = make(trajectory=CIRCLE)
+    view.receive(sup, 0.0)
+    sup.handle(Arm())
+    sup.handle(SetMode(int(Mode.AUTO)))
+    reference = sup.core.reference
+    view.state = 0.4
+    sup.check_state_age()
+    view.receive(sup, 0.4)
+    assert sup.core.failsafe is Failsafe.NONE and sup.mode is Mode.AUTO
+    assert sup.core.reference is reference, "the mission's reference goes on, not planned again"
+    assert any("leaving the stale_state failsafe" in t for t in texts(events))
 
 
 def test_lockstep_time_gap_is_a_stale_state_cleared_by_the_same_fresh_state():
@@ -164,6 +183,8 @@ def test_lockstep_time_gap_is_a_stale_state_cleared_by_the_same_fresh_state():
     assert sup.core.failsafe is Failsafe.NONE, "in lockstep the state's age is the vehicle's, not the wall's"
     view.receive(sup, 0.5)                          # 0.5 s of vehicle time between two states
     assert any("state gap of 0.500 s" in t for t in texts(events))
+    assert sup.core.failsafe is Failsafe.NONE and sup.mode is Mode.AUTO, "short: the mission goes on"
+    view.receive(sup, 2.0)                          # 1.5 s: beyond FS_LINK_TMO
     assert sup.core.failsafe is Failsafe.NONE and sup.mode is Mode.SURFACE
 
 
