@@ -64,8 +64,7 @@ def test_real_time_with_loss_and_delay_flies_on_without_a_failsafe(tmp_path):
     assert err[0] > 25.0 and err[t >= t[-1] - 1.0].max() < 21.0, \
         f"|ξ̃| should shrink from the 26.9 m start as on a clean link: {err[0]:.1f} → {err[-1]:.1f} m"
     published = cols["t"][-1] / 0.01
-    used = len(np.unique(cols["t"]))
-    assert used < 0.75 * published, f"30 % loss and a jitter wider than the period: {used} of {published:.0f} used"
-    dropped = cols["lost"][-1] + cols["out_of_order"][-1]
-    assert dropped >= published - used - 5, \
-        f"every state frame not used is counted (lost or out of order): {dropped:.0f} of {published - used:.0f}"
+    lost, late = cols["lost"][-1], cols["out_of_order"][-1]
+    assert 0.2 * published < lost < 0.4 * published, \
+        f"30 % of the states were dropped on the way: the autopilot counted {lost:.0f} of {published:.0f} lost"
+    assert late == 0, f"jitter keeps the order of a link's queue: {late:.0f} states came out of order"
