@@ -346,7 +346,6 @@ class Supervisor:
         if self.core.failsafe in (Failsafe.STALE_STATE, Failsafe.LINK_LOST):
             self._event(f"fresh state again: leaving the {self.core.failsafe.value} failsafe")
             self.core.clear_failsafe()
-            self.core.reset()
             self._recovered()
         if self._arm_pending:          # --arm: arm at the first state, into AUTO if a mission is loaded
             self._arm_pending = False
@@ -419,11 +418,13 @@ class Supervisor:
         self.core.set_failsafe(reason)
 
     def _recovered(self) -> None:
-        """Fresh state after a stale/lost failsafe. After a long one, the failsafe's mode (SURFACE)
-        is flown from where the vehicle is now. After a short one the reference in force goes
-        on (the reset controller rejoins it): planning again could itself stall the loop past
-        the stale timeout."""
+        """Fresh state after a stale/lost failsafe. After a long one the controller starts afresh
+        and the failsafe's mode (SURFACE) is flown from where the vehicle is now. After a short
+        one everything goes on as it was (reference, integrators, the join under way): a
+        restarted join would cost seconds, and planning again could itself stall the loop
+        past the stale timeout."""
         if self.modes.failsafe_hold in (Failsafe.STALE_STATE.value, Failsafe.LINK_LOST.value):
+            self.core.reset()
             if self.modes.mode.flying:
                 self._fly(self.modes.mode)
             self.modes.clear_failsafe()

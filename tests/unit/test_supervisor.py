@@ -165,11 +165,13 @@ def test_a_short_stale_state_resumes_the_mission_when_state_is_back():
     sup.handle(Arm())
     sup.handle(SetMode(int(Mode.AUTO)))
     reference = sup.core.reference
+    sup.core.state.x[0] = 1.0                         # an integrator that has run
     view.state = 0.4
     sup.check_state_age()
     view.receive(sup, 0.4)
     assert sup.core.failsafe is Failsafe.NONE and sup.mode is Mode.AUTO
     assert sup.core.reference is reference, "the mission's reference goes on, not planned again"
+    assert sup.core.state.x[0] == 1.0, "the controller goes on where it was (a restarted join costs seconds)"
     assert any("leaving the stale_state failsafe" in t for t in texts(events))
 
 
