@@ -33,11 +33,18 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.runtime.tick_log import read_tick_log
+from autopilot.runtime.tick_log import FAILSAFE_CODES, read_tick_log
 from auv_tools.sitl_pair import Flight, FlightSpec, free_port
 from simulator.scenario import SCENARIO_DIR
 
 SETTLE_M = 0.1
+FAILSAFE_NAMES = {code: name for name, code in FAILSAFE_CODES.items()}
+
+
+def failsafes(column: np.ndarray) -> str:
+    """The failsafes a log shows, with their ticks: 'stale_state 3, loss_of_control 6700'."""
+    codes, counts = np.unique(column[column != 0], return_counts=True)
+    return ", ".join(f"{FAILSAFE_NAMES.get(int(c), int(c))} {n}" for c, n in zip(codes, counts)) or "none"
 REPO = Path(__file__).resolve().parents[1]
 BOX = REPO / "config" / "missions" / "box.toml"
 AUV = [sys.executable, "-m", "auv_tools.cli"]
@@ -114,7 +121,7 @@ def fly_waypoints(tmp: Path, loss: float, delay_ms: float, seed: int) -> dict:
             "reached": run.stdout.count("reached item"),
             "rms_mm": 1e3 * float(np.sqrt(np.mean(tracked ** 2))) if tracked.size else float("nan"),
             "max_mm": 1e3 * float(np.max(tracked)) if tracked.size else float("nan"),
-            "failsafe_ticks": int(np.count_nonzero(cols["failsafe"]))}
+            "failsafe_ticks": int(np.count_nonzero(cols["failsafe"])), "failsafes": failsafes(cols["failsafe"])}
 
 
 def summarise(run: dict, window: float) -> dict:
@@ -147,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"loss {loss:4.2f}  delay {delay:5.0f} ms  complete {row['complete']}  "
                           f"items reached {row['reached']}  mission {row['mission_wall_s']:6.1f} s  "
                           f"|xi - xi_r| flying rms {row['rms_mm']:8.2f} mm  max {row['max_mm']:8.2f} mm  "
-                          f"failsafe ticks {row['failsafe_ticks']}", flush=True)
+                          f"failsafes {row['failsafes']}", flush=True)
                     continue
                 t0 = time.monotonic()
                 row = summarise(fly(Path(tmp), loss, delay, args.duration, args.seed), args.window)
