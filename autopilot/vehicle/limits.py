@@ -9,7 +9,8 @@ recovery", is the contract.
 
 The limits (each off when its parameter is 0):
 - depth: deeper than `depth_max`, or shallower than `depth_min` while a dive is commanded (the
-  reference deeper than `depth_min + dive_margin`);
+  reference deeper than `depth_min + dive_margin`, in any mode but SURFACE: a vehicle that
+  rose faster than SURFACE's climbing reference is not diving);
 - range: farther than `range_max` horizontally from home;
 - loss of control: |roll| beyond `roll_max` (judged while |pitch| < ROLL_PITCH_LIMIT, where
   roll is defined), or |ξ̃| more than `xi_growth` above its least value since the track was
@@ -67,6 +68,7 @@ class Sample:
     reference_epoch: int           # changes whenever the reference is replaced or restarted
     home: np.ndarray | None        # m, NED (None: not known yet)
     flying: bool                   # armed in a flying mode: only then does a breach trip
+    surfacing: bool = False        # SURFACE flies: shallow is where it goes, never a dive
 
 
 @dataclass(frozen=True)
@@ -122,7 +124,7 @@ def breaches(s: Sample, fs: Failsafes, growth: float | None) -> dict[Limit, str]
     depth = float(s.xi[2])
     if fs.depth_max > 0 and depth > fs.depth_max:
         out[Limit.DEPTH] = f"{depth:.2f} m deep, beyond {_mav('depth_max')} {fs.depth_max:g} m"
-    elif (fs.depth_min > 0 and s.xi_r is not None and depth < fs.depth_min
+    elif (fs.depth_min > 0 and s.xi_r is not None and not s.surfacing and depth < fs.depth_min
           and s.xi_r[2] > fs.depth_min + fs.dive_margin):
         out[Limit.DEPTH] = (f"{depth:.2f} m deep while diving to {float(s.xi_r[2]):.2f} m, above "
                             f"{_mav('depth_min')} {fs.depth_min:g} m")

@@ -391,7 +391,8 @@ class Supervisor:
         report = self.limits.check(Sample(
             t=f.time_usec * 1e-6, xi=np.asarray(f.xi, dtype=float), q=np.asarray(f.q, dtype=float),
             xi_r=np.asarray(r.reference.xi, dtype=float) if r.reference is not None else None,
-            reference_epoch=self.core.reference_epoch, home=self.home_ned, flying=flying))
+            reference_epoch=self.core.reference_epoch, home=self.home_ned, flying=flying,
+            surfacing=self.modes.mode is Mode.SURFACE))
         for trip in report.trips:
             action = FailsafeAction(getattr(self.config.failsafes, _ACTION_KEY[trip.limit]))
             self.emit(Event.critical(f"FAILSAFE {trip.limit.value}: {trip.text}; action {action.value}"))

@@ -48,6 +48,9 @@ def test_shallower_than_the_minimum_counts_only_while_a_dive_is_commanded():
     assert Limit.DEPTH not in breaches(sample(xi=(0, 0, 0.2), xi_r=(0, 0, 1.4)), fs, None), \
         "a reference within the margin is no dive"
     assert Limit.DEPTH not in breaches(sample(xi=(0, 0, 0.2), xi_r=(0, 0, 0.0)), fs, None), "SURFACE: no dive"
+    rising = dataclasses.replace(sample(xi=(0, 0, 0.47), xi_r=(0, 0, 2.94)), surfacing=True)
+    assert Limit.DEPTH not in breaches(rising, fs, None), \
+        "in SURFACE a vehicle above its climbing reference is not diving (seen after a loss of control)"
     assert Limit.DEPTH not in breaches(sample(xi=(0, 0, 0.2), xi_r=None), fs, None), "no reference: no dive"
     assert Limit.DEPTH not in breaches(sample(xi=(0, 0, 0.6), xi_r=(0, 0, 10.0)), fs, None), "below the minimum"
     off = dataclasses.replace(fs, depth_min=0.0)
