@@ -25,6 +25,7 @@ GLOBAL_FRAMES = (FILE_GLOBAL_FRAME, WIRE_GLOBAL_FRAME)
 LOCAL_FRAME = mavlink2.MAV_FRAME_LOCAL_NED
 NO_POSITION_FRAME = mavlink2.MAV_FRAME_MISSION
 INT32_MAX = 2**31 - 1
+UINT16_MAX, UINT8_MAX = 2**16 - 1, 2**8 - 1
 
 
 class MissionFileError(ValueError):
@@ -35,14 +36,23 @@ class MissionFileError(ValueError):
         super().__init__(f"{source}:{line}: {message}" if line else f"{source}: {message}")
 
 
+def as_float(value: int | float) -> float:
+    """A file's number as a float; an integer beyond the float range becomes ±inf, as a float
+    literal beyond it does, for the checks that refuse inf to name."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
+
 def make_item(command: int, frame: int, params=(0.0, 0.0, 0.0, 0.0), x: int = 0, y: int = 0, z: float = 0.0,
               autocontinue: int | bool = 1) -> MissionItem:
     """An item with seq 0 (`numbered` sets it). A float beyond float32 becomes ±inf, quietly:
     `checked` then rejects it with the file position."""
-    p1, p2, p3, p4 = (float(v) for v in params)
+    p1, p2, p3, p4 = (as_float(v) for v in params)
     with np.errstate(over="ignore"):
         return MissionItem(0, frame, command, autocontinue=int(bool(autocontinue)), param1=p1, param2=p2,
-                           param3=p3, param4=p4, x=x, y=y, z=float(z))
+                           param3=p3, param4=p4, x=x, y=y, z=as_float(z))
 
 
 def speed_item(speed: float, autocontinue: int | bool = 1) -> MissionItem:
@@ -94,8 +104,9 @@ def file_position(item: MissionItem) -> tuple[float, float]:
 
 
 def file_frame(item: MissionItem) -> int:
-    """The frame a .plan/.waypoints file gives: QGC's relative-altitude frame for the INT one."""
-    return FILE_GLOBAL_FRAME if item.frame == WIRE_GLOBAL_FRAME else item.frame
+    """The frame a .plan/.waypoints file gives: QGC's relative-altitude frame for the INT one of a
+    position item (`checked` reads it back as the INT frame); any other item keeps its own."""
+    return FILE_GLOBAL_FRAME if item.frame == WIRE_GLOBAL_FRAME and item.has_position else item.frame
 
 
 def wire_xy(command: int, frame: int, p5: float, p6: float) -> tuple[int, int]:
@@ -109,6 +120,8 @@ def wire_xy(command: int, frame: int, p5: float, p6: float) -> tuple[int, int]:
     if math.isinf(p5) or math.isinf(p6):
         raise ValueError("the position must be finite")
     scale = LOCAL_SCALE if frame == LOCAL_FRAME else (LATLON_SCALE if scaled else 1.0)
+    if math.isinf(p5 * scale) or math.isinf(p6 * scale):
+        raise ValueError("the position is beyond any range (it overflows once scaled)")
     return round(p5 * scale), round(p6 * scale)
 
 
@@ -118,6 +131,9 @@ def checked(item: MissionItem, source: str, line: int | None, what: str) -> Miss
     def error(message: str) -> MissionFileError:
         return MissionFileError(source, line, f"{what}: {message}")
 
+    if not (0 <= item.command <= UINT16_MAX and 0 <= item.frame <= UINT8_MAX):
+        raise error(f"command {item.command} / frame {item.frame} do not fit MISSION_ITEM_INT "
+                    f"(command 0..{UINT16_MAX}, frame 0..{UINT8_MAX})")
     if any(math.isinf(v) for v in (item.param1, item.param2, item.param3, item.param4, item.z)):
         raise error("parameters must be finite or NaN")
     in_int32 = abs(item.x) <= INT32_MAX and abs(item.y) <= INT32_MAX

@@ -16,7 +16,7 @@ from typing import Any, Iterable
 
 from autopilot.mission.items import LATLON_SCALE, LOCAL_SCALE, Mission, MissionItem, command_name, mavlink2
 from auv_tools.missions.common import (GLOBAL_FRAMES, INT32_MAX, LOCAL_FRAME, NO_POSITION_FRAME, WIRE_GLOBAL_FRAME,
-                                       MissionFileError, checked, item_differences, make_item, numbered,
+                                       MissionFileError, as_float, checked, item_differences, make_item, numbered,
                                        short_f32, speed_item)
 
 #: the named commands, in the order error messages list them.
@@ -52,7 +52,7 @@ class _Table:
             raise self.error(f"needs {key!r}")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(f"{key} must be a number, got {value!r}")
-        value = float(value)
+        value = as_float(value)
         if math.isinf(value) or (math.isnan(value) and (positive or nonneg)):
             raise self.error(f"{key} must be finite, got {value}")
         if positive and not value > 0:
@@ -76,6 +76,8 @@ class _Table:
                 raise self.error(f"lat {lat} / lon {lon} out of range")
             return WIRE_GLOBAL_FRAME, round(lat * LATLON_SCALE), round(lon * LATLON_SCALE), -depth
         north, east = self.number("north"), self.number("east")
+        if math.isnan(north) or math.isnan(east):
+            raise self.error(f"north {north} / east {east} must be numbers, not NaN")
         if max(abs(north), abs(east)) * LOCAL_SCALE > INT32_MAX:
             raise self.error("local position beyond ±214 km")
         return LOCAL_FRAME, round(north * LOCAL_SCALE), round(east * LOCAL_SCALE), depth
@@ -97,7 +99,7 @@ def _item(t: _Table) -> MissionItem:
     command = t.data.get("command")
     if isinstance(command, int) and not isinstance(command, bool):
         return _raw_item(t, command)
-    if command not in ITEM_KEYS:
+    if not isinstance(command, str) or command not in ITEM_KEYS:       # a list or table is not a name either
         raise t.error(f"command must be one of {', '.join(ITEM_KEYS)} (or a MAV_CMD number), got {command!r}")
     unknown = set(t.data) - ITEM_KEYS[command] - {"command"}
     if unknown:
@@ -173,6 +175,8 @@ def loads(text: str, source: str = "<toml>") -> Mission:
     for index, raw in enumerate(data["items"]):
         line = lines[index] if index < len(lines) else None
         t = _Table(raw, source, line, index, defaults)
+        if not isinstance(raw, dict):
+            raise t.error(f"must be a table (an [[items]] entry), got {raw!r}")
         if "command" not in raw:
             raise t.error("needs a command")
         items.append(checked(_item(t), source, line, f"items[{index}]"))

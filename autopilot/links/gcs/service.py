@@ -43,6 +43,7 @@ FTP_HEADER = struct.Struct("<HBBBBBBI")   # seq, session, opcode, size, req_opco
 FTP_OPEN_OPCODES = {M.MAV_FTP_OPCODE_OPENFILERO, M.MAV_FTP_OPCODE_OPENFILEWO, M.MAV_FTP_OPCODE_LISTDIRECTORY,
                     M.MAV_FTP_OPCODE_CREATEFILE, M.MAV_FTP_OPCODE_CALCFILECRC, M.MAV_FTP_OPCODE_BURSTREADFILE}
 HEARTBEAT_PERIOD = 1.0     # s wall
+INT32_MAX = 2 ** 31 - 1    # MESSAGE_INTERVAL.interval_us is an int32 (about 36 minutes)
 
 
 _POS_IGNORE = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE | M.POSITION_TARGET_TYPEMASK_Z_IGNORE
@@ -100,8 +101,8 @@ class GcsService:
         self.sysid, self.compid = sysid, compid
         self.params_path = params_path
         self.mission = mission
+        self._mission_links: dict[tuple[int, int], GcsLink] = {}   # the link each station's mission traffic came on
         self.on_signing = on_signing
-        self._mission_link: GcsLink | None = None
         self._boot: float | None = None
         self._next_heartbeat = 0.0
         self._last_gcs_heartbeat: float | None = None
@@ -147,9 +148,10 @@ class GcsService:
             return
         if kind in MISSION_MESSAGES:
             if self.mission is not None:
-                replies = self.mission.handle(msg, now, (msg.get_srcSystem(), msg.get_srcComponent()))
+                peer = (msg.get_srcSystem(), msg.get_srcComponent())
+                replies = self.mission.handle(msg, now, peer)
                 if replies:
-                    self._mission_link = link
+                    self._mission_links[peer] = link
                     self._send_all(link, replies)
             return
         if not self._for_us(msg):
@@ -239,12 +241,13 @@ class GcsService:
                 self._send_all(link, telemetry.build(stream, snap, self.config.geodetic))
         if self.mission is not None:
             out = self.mission.poll(now)
-            if out:
-                target = self._mission_link
-                if target is None:
-                    self.broadcast(out)
+            if out:        # re-requests and cancellations: to the uploading station, on its link
+                targets = {self._mission_links.get((m.target_system, m.target_component))
+                           for m in out if hasattr(m, "target_system")}
+                if len(targets) == 1 and None not in targets:
+                    self._send_all(targets.pop(), out)
                 else:
-                    self._send_all(target, out)
+                    self.broadcast(out)
 
     def _interval(self, link: GcsLink, stream: str) -> float | None:
         """Seconds between messages of `stream` on `link`, None when off."""
@@ -341,8 +344,8 @@ class GcsService:
 
     def _set_interval(self, link: GcsLink, msg_id: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL on this link: −1 off, 0 the configured rate, > 0 µs."""
-        if msg_id not in STREAM_BY_ID or not math.isfinite(interval_us) or interval_us < -1:
-            return M.MAV_RESULT_DENIED      # not a stream of ours, or a nonsense interval
+        if msg_id not in STREAM_BY_ID or not math.isfinite(interval_us) or not -1 <= interval_us <= INT32_MAX:
+            return M.MAV_RESULT_DENIED      # not a stream of ours, or an interval MESSAGE_INTERVAL cannot report
         if interval_us == 0:
             link.schedule.intervals.pop(msg_id, None)
         elif interval_us < 0:
@@ -453,8 +456,10 @@ def _set_mode_request(base_mode: int, custom: float) -> SetMode | str:
 def _vehicle_request(cmd: int, p: tuple) -> Request | str | None:
     """The operator request a COMMAND_LONG/COMMAND_INT carries (a sentence when it cannot be
     one; None when the command is not about flying)."""
-    if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-        return Arm() if p[0] >= 0.5 else Disarm()
+    if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:     # param1 exactly 1 or 0: a garbled value must not disarm
+        if p[0] == 1.0 or p[0] == 0.0:
+            return Arm() if p[0] == 1.0 else Disarm()
+        return f"Arm/disarm refused: param1 {p[0]:g} must be 1 (arm) or 0 (disarm)"
     if cmd == M.MAV_CMD_DO_SET_MODE:
         return _set_mode_request(int(p[0]) if math.isfinite(p[0]) else 0, p[1])
     if cmd == M.MAV_CMD_MISSION_START:
