@@ -20,7 +20,7 @@ from autopilot.frames import StateFrame  # noqa: E402
 from autopilot.links.gcs import service as service_module  # noqa: E402
 from autopilot.links.gcs.params import ParamTable, load_saved_parameters, read_overrides, save_overrides  # noqa: E402
 from autopilot.links.gcs.service import GcsService  # noqa: E402
-from autopilot.links.gcs.telemetry import Snapshot, StreamSchedule  # noqa: E402
+from autopilot.links.gcs.telemetry import Snapshot  # noqa: E402
 from autopilot.mission.items import GeodeticOrigin, Mission, waypoint_item  # noqa: E402
 from autopilot.mission.runner import MissionRunner  # noqa: E402
 from autopilot.mission.store import MissionStore, write_mission  # noqa: E402
@@ -28,6 +28,7 @@ from autopilot.requests import Event, Severity  # noqa: E402
 from autopilot.runtime.boot import BootReport, PreviousRun, RunMarker, StateDirectoryInUse, boot_report  # noqa: E402
 from autopilot.vehicle.core import ControlCore  # noqa: E402
 from autopilot.vehicle.modes import Mode  # noqa: E402
+from gcs_fakes import FakeLink, QuietVehicle, wire  # noqa: E402
 from autopilot.vehicle.supervisor import Supervisor  # noqa: E402
 
 CONFIG = load_autopilot_config()
@@ -115,49 +116,12 @@ def test_a_configuration_error_is_a_clean_stop(tmp_path, capsys):
 
 
 # -- the GCS greeting and the order of save and echo ----------------------------------------------------------------
-class Link:
-    def __init__(self):
-        self.sent: list = []
-        self.schedule = StreamSchedule()
-        self.last_gcs_heartbeat = None
-
-    def send(self, msg) -> None:
-        self.sent.append(msg)
-
-    def texts(self) -> list[str]:
-        """STATUSTEXTs, their MAVLink 2 chunks (same id) joined."""
-        out: list[str] = []
-        last_id = 0
-        for m in self.sent:
-            if m.get_type() != "STATUSTEXT":
-                continue
-            if m.id and m.id == last_id:
-                out[-1] += m.text
-            else:
-                out.append(m.text)
-            last_id = m.id
-        return out
-
-
-class Vehicle:
-    armed = False
-
+class Vehicle(QuietVehicle):
     def handle(self, request):
         raise AssertionError(request)
 
-    def max_ref_speed(self):
-        return None
 
-    def gcs_lost(self, why):
-        pass
-
-    def gcs_regained(self):
-        pass
-
-
-def wire(msg):
-    buf = msg.pack(M.MAVLink(None, srcSystem=255, srcComponent=190))
-    return M.MAVLink(None).decode(bytearray(buf))
+Link = FakeLink
 
 
 def make_service(params_path=None):

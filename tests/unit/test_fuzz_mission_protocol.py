@@ -23,18 +23,18 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
 from fuzzing import HANG_S, budget, messages, note, watchdog, wire
+from gcs_fakes import FakeLink, QuietVehicle
 from pymavlink.dialects.v20 import common as M
 
 from autopilot.config import load_autopilot_config
 from autopilot.guidance.envelope import Envelope
 from autopilot.links.gcs.params import ParamTable
 from autopilot.links.gcs.service import GcsService
-from autopilot.links.gcs.telemetry import Snapshot, StreamSchedule
+from autopilot.links.gcs.telemetry import Snapshot
 from autopilot.mission.items import GeodeticOrigin, Mission, MissionItem, waypoint_item
 from autopilot.mission.runner import MissionRunner
 from autopilot.mission.store import MissionStore, read_mission
 from autopilot.mission.validation import Ok, validate
-from autopilot.requests import Outcome
 
 CONFIG = load_autopilot_config()
 ENV = Envelope()
@@ -71,31 +71,7 @@ SCRATCH = "/dev/shm" if Path("/dev/shm").is_dir() else None
 PREVIOUS = Mission.of(_route([[20, 20, 4], [20, 80, 4]]))
 
 
-class Link:
-    def __init__(self):
-        self.sent: list = []
-        self.schedule = StreamSchedule()
-        self.last_gcs_heartbeat = None
-
-    def send(self, msg) -> None:
-        msg.pack(M.MAVLink(None, srcSystem=1, srcComponent=1))
-        self.sent.append(msg)
-
-
-class Vehicle:
-    armed = False
-
-    def handle(self, request):
-        return Outcome.ok()
-
-    def max_ref_speed(self):
-        return None
-
-    def gcs_lost(self, why):
-        pass
-
-    def gcs_regained(self):
-        pass
+Vehicle = QuietVehicle
 
 
 def snapshot() -> Snapshot:
@@ -120,7 +96,7 @@ class TwoStations(RuleBasedStateMachine):
         self.dir = Path(tempfile.mkdtemp(prefix="fuzz-mission-", dir=SCRATCH))
         self.store = MissionStore(self.dir / "mission.json")
         self.now = 0.0
-        self.links = {A: Link(), B: Link()}
+        self.links = {A: FakeLink(pack=True), B: FakeLink(pack=True)}
         self.runner: MissionRunner | None = None
         self.service: GcsService | None = None
         self.mission_now: tuple[bytes, ...] = ()    # what the model says is in force

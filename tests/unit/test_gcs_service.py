@@ -14,43 +14,16 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 from autopilot.config import load_autopilot_config  # noqa: E402
 from autopilot.links.gcs.params import ParamTable  # noqa: E402
 from autopilot.links.gcs.service import GcsService  # noqa: E402
-from autopilot.links.gcs.telemetry import Snapshot, StreamSchedule  # noqa: E402
+from autopilot.links.gcs.telemetry import Snapshot  # noqa: E402
 from autopilot.mission.progress import ProgressEvent, ProgressKind  # noqa: E402
 from autopilot.requests import (Arm, ChangeSpeed, Disarm, Event, GuidedPosition, GuidedVelocity, Outcome,  # noqa: E402
                                 ReturnToLaunch, SetMode, Severity, StartMission)
+from gcs_fakes import GCS, FakeLink, wire  # noqa: E402
 
 CONFIG = load_autopilot_config()
-GCS = (255, 190)
 
 
-def wire(msg, src=GCS):
-    buf = msg.pack(M.MAVLink(None, srcSystem=src[0], srcComponent=src[1]))
-    return M.MAVLink(None).decode(bytearray(buf))
-
-
-class Link:
-    def __init__(self):
-        self.sent: list = []
-        self.schedule = StreamSchedule()
-        self.last_gcs_heartbeat = None
-
-    def send(self, msg) -> None:
-        self.sent.append(msg)
-
-    def of(self, kind: str) -> list:
-        return [m for m in self.sent if m.get_type() == kind]
-
-    def texts(self) -> list[str]:
-        """STATUSTEXTs, their MAVLink 2 chunks (same id) joined."""
-        out: list[str] = []
-        last_id = 0
-        for m in self.of("STATUSTEXT"):
-            if m.id and m.id == last_id:
-                out[-1] += m.text
-            else:
-                out.append(m.text)
-            last_id = m.id
-        return out
+Link = FakeLink
 
 
 class Vehicle:
