@@ -180,7 +180,7 @@ class TwoStations(RuleBasedStateMachine):
           mission_type=mission_types, to=vehicle_targets)
     def count(self, peer, which, n, mission_type, to):
         """MISSION_COUNT for the first n items of one of its missions (n beyond: it cannot answer)."""
-        if mission_type == M.MAV_MISSION_TYPE_MISSION and to == (1, 1):
+        if mission_type == M.MAV_MISSION_TYPE_MISSION and to[0] in (0, 1) and to[1] in (0, 1):   # ours or broadcast
             self.counts[peer], self.sent[peer] = n, {}
             self.plan[peer] = POOL[peer][which][:n]
         self._send(peer, M.MAVLink_mission_count_message(*to, n, mission_type), to)
@@ -316,3 +316,27 @@ def test_regression_a_repeated_final_ack_is_not_accepted_once_the_mission_change
     answer ACCEPTED for a mission no longer in force."""
     replay(False, ("count", dict(peer=A, which=0, n=1, mission_type=0, to=(1, 1))), ("answer", dict(peer=A)),
            ("clear", dict(peer=A, mission_type=0)), ("answer", dict(peer=A)))
+
+
+def test_regression_a_new_upload_forgets_the_repeated_final_ack_of_the_previous_one():
+    """Found by the campaign: B's one-item upload is accepted; B starts another (a different
+    mission), which times out and is cancelled; B's late item 0 of the new mission must not be
+    answered ACCEPTED as if it re-sent the last item of the first upload: the mission in force
+    is not the one B now thinks it uploaded."""
+    replay(False, ("upload", dict(peer=B, which=0, n=1, upto=10)),
+           ("count", dict(peer=B, which=1, n=1, mission_type=0, to=(1, 1))),
+           ("silence", dict(polls=6)), ("answer", dict(peer=B)))
+
+
+def test_regression_a_refused_count_forgets_the_repeated_final_ack_too():
+    """Found by the campaign: after B's accepted one-item upload, B's MISSION_COUNT 501 is refused
+    (NO_SPACE); B's item 0 then must not be answered ACCEPTED (for a transfer of 501 items)."""
+    replay(False, ("upload", dict(peer=B, which=0, n=1, upto=10)),
+           ("count", dict(peer=B, which=0, n=501, mission_type=0, to=(1, 1))), ("answer", dict(peer=B)))
+
+
+def test_regression_a_broadcast_count_is_a_transfer_like_one_addressed_to_us():
+    """The campaign's false alarm, kept so the model stays right: a MISSION_COUNT to (0, 0) is
+    for us (broadcast), so the station's item 0 after it belongs to that one-item transfer."""
+    replay(False, ("count", dict(peer=B, which=0, n=501, mission_type=0, to=(1, 1))),
+           ("count", dict(peer=B, which=0, n=1, mission_type=0, to=(0, 0))), ("answer", dict(peer=B)))
