@@ -25,11 +25,13 @@ from dataclasses import dataclass, fields
 from typing import Callable
 
 REORDER_HOLD_S = 0.2        # a payload held back for reordering goes out at most this late
+MAX_DELAY_MS = 3_600_000.0  # an hour: beyond any link worth simulating, well within what a timer can wait
 
 
 @dataclass(frozen=True)
 class FaultSpec:
-    """Probabilities per sent frame, and the delay (ms) and its uniform jitter (±ms)."""
+    """Probabilities per sent frame, and the delay (ms) and its uniform jitter (±ms); jitter
+    never reorders (a payload waits for the one before it), only `reorder` does."""
 
     loss: float = 0.0
     duplicate: float = 0.0
@@ -60,9 +62,9 @@ class FaultSpec:
         for key in ("loss", "duplicate", "reorder", "corrupt"):
             if not 0.0 <= getattr(spec, key) <= 1.0:
                 raise ValueError(f"fault {key}={getattr(spec, key):g}: a probability must be in [0, 1]")
-        if not spec.delay_ms >= 0.0 or not 0.0 <= spec.jitter_ms <= spec.delay_ms:
+        if not 0.0 <= spec.delay_ms <= MAX_DELAY_MS or not 0.0 <= spec.jitter_ms <= spec.delay_ms:
             raise ValueError(f"fault delay_ms={spec.delay_ms:g}, jitter_ms={spec.jitter_ms:g}: "
-                             "need delay_ms >= 0 and 0 <= jitter_ms <= delay_ms")
+                             f"need 0 <= delay_ms <= {MAX_DELAY_MS:g} and 0 <= jitter_ms <= delay_ms")
         return spec
 
     @property
@@ -70,7 +72,15 @@ class FaultSpec:
         return any(getattr(self, k) > 0 for k in ("loss", "duplicate", "reorder", "delay_ms", "corrupt"))
 
     def __str__(self) -> str:
-        return ",".join(f"{f.name}={getattr(self, f.name):g}" for f in fields(self) if getattr(self, f.name))
+        """The spec as `parse` reads it back identically (the seed in full, each float exactly)."""
+        return ",".join(f"{f.name}={_exact(getattr(self, f.name))}" for f in fields(self) if getattr(self, f.name))
+
+
+def _exact(value: float | int) -> str:
+    if isinstance(value, int):
+        return str(value)
+    short = f"{value:g}"
+    return short if float(short) == value else repr(value)
 
 
 def fault_spec(text: str) -> FaultSpec:
@@ -101,6 +111,7 @@ class FaultyWire:
         self._held: tuple[float, bytes] | None = None   # (deadline, payload) held back to reorder
         self._lock = threading.Lock()              # one wire write at a time (caller or timer)
         self._timer = _Timer(self._emit) if spec.delay_ms > 0 or spec.reorder > 0 else None
+        self._last_due = 0.0                       # monotonic time the latest delayed payload goes out
 
     def _rng(self, key: int) -> random.Random:
         n = self._sent.get(key, 0)
@@ -129,7 +140,10 @@ class FaultyWire:
                 continue
             if delay > 0:
                 self.stats["fault_delayed"] += 1
-                self._timer.at(time.monotonic() + delay, payload)
+                # a link's queue varies the latency but keeps the order: a payload never goes out
+                # before one sent earlier (reordering is `reorder`'s alone)
+                self._last_due = max(time.monotonic() + delay, self._last_due)
+                self._timer.at(self._last_due, payload)
             else:
                 self._emit(payload)
 
