@@ -144,6 +144,8 @@ class GroundSegment:
                      custom_mode=int(mode), armed=core.armed, critical=sup.critical, flying=mode.flying,
                      auto=mode is Mode.AUTO, guided=mode is Mode.GUIDED, home_ned=sup.home_ned)
         s.mission_seq, s.mission_total, s.mission_state = sup.mission_state()
+        if sup.config.actuators is not None:     # a finned vehicle: its channels, at rest until the first tick
+            s.actuators = sup.config.actuators.outputs(None)
         if f is not None:
             s.xi, s.q, s.V, s.Omega, s.time_usec = f.xi, f.q, f.V, f.Omega, f.time_usec
         if r is not None:
