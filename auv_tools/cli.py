@@ -1,9 +1,14 @@
 """`auv`: the operator's command. This module holds only the parser and the dispatch.
 
-Each subcommand lives in its own module of `auv_tools/commands/` with a function
-`add_parser(subparsers)` that adds its parser and sets `func=run(args) -> int` as default;
-every module there whose name does not start with "_" is a command (the "_" modules are what
-several commands share), so a new subcommand is one new file and no edit here.
+Each subcommand lives in its own module of `auv_tools/commands/` with a literal
+`COMMANDS = {name: one-line help}` and a function `add_parser(subparsers)` that adds those
+commands' parsers and sets `func=run(args) -> int` as default; every module there whose name
+does not start with "_" is a command module (the "_" modules are what several commands share),
+so a new subcommand is one new file and no edit here.
+
+Only the module of the command being run is imported: `auv --help` reads the COMMANDS
+literals from the sources, so a command that does not fly never loads numpy, numba or scipy
+because another one does (tests/unit/test_cli_startup.py).
 
 Exit codes: 0 success, 1 the command ran but failed (e.g. a run diverged, a file could not be
 written), 2 bad arguments or configuration (the message names the file and key).
@@ -12,15 +17,16 @@ written), 2 bad arguments or configuration (the message names the file and key).
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib
+import importlib.util
 import pkgutil
 import sys
-
-from autopilot.config_io import ConfigError
 
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
+
 
 def command_modules() -> list[str]:
     """Names of the subcommand modules, sorted (the help lists them so)."""
@@ -30,19 +36,54 @@ def command_modules() -> list[str]:
                   if not m.name.startswith("_"))
 
 
-def build_parser() -> argparse.ArgumentParser:
+def declared_commands(module: str) -> dict[str, str]:
+    """The module's COMMANDS literal, read from its source without importing it."""
+    spec = importlib.util.find_spec(module)
+    with open(spec.origin, encoding="utf-8") as f:
+        tree = ast.parse(f.read(), spec.origin)
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "COMMANDS"
+                                                for t in node.targets):
+            return ast.literal_eval(node.value)
+    raise LookupError(f"{spec.origin}: no COMMANDS = {{name: help}} at the top level")
+
+
+def command_table() -> dict[str, tuple[str, str]]:
+    """{command: (module, one-line help)} for every subcommand."""
+    return {name: (module, help) for module in command_modules()
+            for name, help in declared_commands(module).items()}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; with `command`, only the module of that command is imported and the others
+    are listed by name and help alone (enough for `auv --help` and for an unknown command)."""
     parser = argparse.ArgumentParser(
         prog="auv", description="Operator tools for the AUV autopilot and its simulator.",
         epilog="Exit codes: 0 success, 1 the command failed, 2 bad arguments or configuration.")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in command_modules():
-        importlib.import_module(name).add_parser(subparsers)
+    table = command_table()
+    wanted = table[command][0] if command in table else None
+    added: set[str] = set()
+    for name, (module, help) in table.items():
+        if command is None or module == wanted:
+            if module not in added:
+                importlib.import_module(module).add_parser(subparsers)
+                added.add(module)
+        else:
+            subparsers.add_parser(name, help=help, add_help=False)
     return parser
 
 
+def invoked_command(argv: list[str]) -> str:
+    """The subcommand named on the command line ("" when there is none: `auv --help`)."""
+    return next((a for a in argv if not a.startswith("-")), "")
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(invoked_command(argv)).parse_args(argv)
+    from autopilot.config_io import ConfigError
+
     try:
         return args.func(args)
     except ConfigError as exc:

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 from auv_tools.commands._vehicle import add_link_options, stderr, with_vehicle
 
+COMMANDS = {"arm": "arm the vehicle", "disarm": "disarm the vehicle"}
+
 
 def add_parser(subparsers) -> None:
     for name, arm in (("arm", True), ("disarm", False)):
-        p = subparsers.add_parser(name, help=f"{name} the vehicle",
+        p = subparsers.add_parser(name, help=COMMANDS[name],
                                   description=f"{'Arm' if arm else 'Disarm'} the vehicle "
                                               "(MAV_CMD_COMPONENT_ARM_DISARM) and wait until its HEARTBEAT "
                                               f"shows it {name}ed. Exit 1 if refused or not confirmed in time.")

@@ -24,6 +24,8 @@ from autopilot.config.profiles import PROFILE_NAMES
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from auv_tools.commands._run import add_run_files
 
+COMMANDS = {"campaign": "randomised robustness campaign of controller profiles"}
+
 DEFAULT_OUT = Path("out") / "campaign"
 
 HELP = """\
@@ -37,7 +39,7 @@ Exit status 0 when the campaign ran (failing cases are results: see the summary)
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("campaign", help="randomised robustness campaign of controller profiles",
+    p = subparsers.add_parser("campaign", help=COMMANDS["campaign"],
                               description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--runs", type=positive_int, default=20, metavar="N", help="cases per profile (default 20)")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="campaign seed (default 0)")

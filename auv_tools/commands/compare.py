@@ -20,6 +20,8 @@ from autopilot.argtypes import positive_float
 from auv_tools.cli import EXIT_FAILED, EXIT_OK
 from auv_tools.commands._run import add_output_options, add_run_files, run_profiles
 
+COMMANDS = {"compare": "run controller profiles side by side on one scenario"}
+
 DEFAULT_PROFILES = ("paper", "tuned", "baseline")
 DEFAULT_OUT = Path("out") / "compare"
 
@@ -31,7 +33,7 @@ run diverged, 2 on bad arguments or configuration."""
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("compare", help="run controller profiles side by side on one scenario",
+    p = subparsers.add_parser("compare", help=COMMANDS["compare"],
                               description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--profile", action="append", choices=PROFILE_NAMES + ("all",), metavar="NAME",
                    help=f"profile to run, repeatable ({', '.join(PROFILE_NAMES)}, all; "

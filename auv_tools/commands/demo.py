@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING
 from autopilot.argtypes import positive_float, speed_factor
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 
+COMMANDS = {"demo": "fly the paper scenario with auv-sim and auv-autopilot as two processes"}
+
 if TYPE_CHECKING:
     from autopilot.mission.items import Mission
 
@@ -41,7 +43,7 @@ Exit status 0 success, 1 a process failed or the flight was interrupted, 2 bad a
 def add_parser(subparsers) -> None:
     from auv_tools.sitl_pair import DEFAULT_MISSION
 
-    p = subparsers.add_parser("demo", help="fly the paper scenario with auv-sim and auv-autopilot as two processes",
+    p = subparsers.add_parser("demo", help=COMMANDS["demo"],
                               description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--transport", choices=("mavlink", "zenoh"), default="mavlink",
                    help="vehicle bus between the two processes (default mavlink)")

@@ -14,11 +14,13 @@ from auv_tools.missions import (MissionFileError, describe, file_kind, format_mi
                                 read_mission, write_mission)
 from auv_tools.missions.generators import Anchor, circle, helix, lawnmower
 
+COMMANDS = {"mission": "upload, download, clear or generate a mission"}
+
 FORMATS = ".plan (QGroundControl JSON), .waypoints (QGC WPL 110) or .toml (docs/missions-cli.md)"
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("mission", help="upload, download, clear or generate a mission",
+    p = subparsers.add_parser("mission", help=COMMANDS["mission"],
                               description=__doc__)
     sub = p.add_subparsers(dest="mission_command", metavar="ACTION", required=True)
 

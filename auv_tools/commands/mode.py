@@ -5,9 +5,11 @@ from __future__ import annotations
 from auv_tools.commands._vehicle import add_link_options, stderr, with_vehicle
 from auv_tools.gcs.client import MODES
 
+COMMANDS = {"mode": "set the flight mode"}
+
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("mode", help="set the flight mode",
+    p = subparsers.add_parser("mode", help=COMMANDS["mode"],
                               description="Set the vehicle's mode (MAV_CMD_DO_SET_MODE, custom mode "
                                           + ", ".join(f"{k.upper()}={v}" for k, v in MODES.items())
                                           + ") and wait until its HEARTBEAT shows it. Flying modes need the "

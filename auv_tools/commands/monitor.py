@@ -18,13 +18,15 @@ from auv_tools.cli import EXIT_OK
 from autopilot.argtypes import positive_float
 from auv_tools.commands._vehicle import add_link_options, with_vehicle
 
+COMMANDS = {"monitor": "live view of the vehicle's state"}
+
 #: NAMED_VALUE_FLOAT names the autopilot sends for the tracking error |ξ̃| (m), first found wins.
 TRACKING_ERROR_NAMES = ("xi_err", "trk_err", "err_norm")
 ACTUATOR_LABELS = ("T", "Γx", "Γy", "Γz")
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("monitor", help="live view of the vehicle's state", description=__doc__)
+    p = subparsers.add_parser("monitor", help=COMMANDS["monitor"], description=__doc__)
     p.add_argument("--once", action="store_true", help="print one snapshot and exit")
     p.add_argument("--json", action="store_true", help="with --once: one JSON object on stdout")
     p.add_argument("--listen", type=positive_float, default=2.0, metavar="S",

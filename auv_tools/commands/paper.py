@@ -25,6 +25,8 @@ from auv_tools.commands._run import add_output_options, add_run_files, run_profi
 from simulator.scenario import load_scenario
 from simulator.vehicle import load_vehicle
 
+COMMANDS = {"paper": "reproduce the paper's Section IV offline (Figs. 2–8)"}
+
 ALIASES = {"proposed": ("paper",), "both": ("paper", "simple"), "all": PROFILE_NAMES}
 CONTROLLERS = {**{name: (name,) for name in PROFILE_NAMES}, **ALIASES}
 """--controller value → the profiles it runs (results and figures keyed by profile name)."""
@@ -59,7 +61,7 @@ stderr. Exit status 1 if a run diverged, 2 on bad arguments or configuration."""
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("paper", help="reproduce the paper's Section IV offline (Figs. 2–8)",
+    p = subparsers.add_parser("paper", help=COMMANDS["paper"],
                               description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--controller", choices=tuple(CONTROLLERS), default="both",
                    help="profile(s) to run: paper, tuned, simple, baseline, all; proposed = paper, "

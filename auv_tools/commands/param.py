@@ -10,9 +10,11 @@ import fnmatch
 from autopilot.argtypes import finite_float
 from auv_tools.commands._vehicle import add_link_options, progress_bar, stderr, with_vehicle
 
+COMMANDS = {"param": "list, read or set parameters"}
+
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("param", help="list, read or set parameters", description=__doc__)
+    p = subparsers.add_parser("param", help=COMMANDS["param"], description=__doc__)
     sub = p.add_subparsers(dest="param_command", metavar="ACTION", required=True)
     ls = sub.add_parser("list", help="list parameters (optionally matching a shell-style PATTERN)")
     ls.add_argument("pattern", nargs="?", default="*", metavar="PATTERN",

@@ -9,6 +9,8 @@ from pathlib import Path
 
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 
+COMMANDS = {"plot": "figures and metrics of an autopilot tick log"}
+
 DEFAULT_OUT = Path("out") / "plot"
 
 HELP = """\
@@ -23,7 +25,7 @@ tick log."""
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("plot", help="figures and metrics of an autopilot tick log",
+    p = subparsers.add_parser("plot", help=COMMANDS["plot"],
                               description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", type=Path, metavar="LOG", help="tick log written by auv-autopilot --log")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",

@@ -10,11 +10,13 @@ from autopilot.argtypes import positive_float
 from auv_tools.commands._vehicle import add_link_options, stderr, with_vehicle
 from auv_tools.gcs.client import MODES, GcsTimeout
 
+COMMANDS = {"start": "start the mission (MISSION_START)"}
+
 MISSION_STATE_COMPLETE = 5           # MISSION_CURRENT.mission_state (MAVLink MISSION_STATE)
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("start", help="start the mission (MISSION_START)",
+    p = subparsers.add_parser("start", help=COMMANDS["start"],
                               description="Start the uploaded mission with MAV_CMD_MISSION_START. The vehicle "
                                           "must be armed and in AUTO (use --arm, --auto, or `auv arm` and "
                                           "`auv mode auto`). With --wait, print 'reached item N ...' for every "
