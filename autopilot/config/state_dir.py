@@ -10,7 +10,7 @@ share a file:
         mission.json    the mission accepted over MAVLink
         signing.key     the MAVLink signing key set by SETUP_SIGNING (mode 0600)
         signing.json    the last signing timestamp, so it never goes backwards
-        *.bak           the previous good copy of params.json and mission.json (autopilot.config.statefile)
+        *.bak           the previous good copy of params.json and mission.json (autopilot.statefile)
         running.json    the lock of the autopilot using the directory, empty after a clean stop
 
 `auv-autopilot --state-dir DIR` chooses another directory; `--params FILE` and

@@ -25,20 +25,17 @@ from __future__ import annotations
 
 import errno
 import math
-import os
 import select
 import socket
 import time
 
-os.environ.setdefault("MAVLINK20", "1")
 
-import numpy as np  # noqa: E402
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+import numpy as np
+from autopilot.mav import mavlink2, mavutil
 
-from autopilot.frames import ActuatorFrame, StateFrame  # noqa: E402
-from autopilot.links.faults import FaultSpec, FaultyWire  # noqa: E402
-from autopilot.links.vehicle_bus import Transport  # noqa: E402
+from autopilot.frames import ActuatorFrame, StateFrame
+from autopilot.links.faults import FaultSpec, FaultyWire
+from autopilot.links.vehicle_bus import Transport
 
 ESTIMATOR_TYPE_SIM_LOCKSTEP = 0xF0
 ESTIMATOR_TYPE_REALTIME = mavlink2.MAV_ESTIMATOR_TYPE_NAIVE

@@ -15,15 +15,13 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import struct
 from dataclasses import dataclass, field, fields
 from typing import Any, Iterable
 
 import numpy as np
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from autopilot.mav import mavlink2
 
 MISSION_TYPE_MISSION = mavlink2.MAV_MISSION_TYPE_MISSION
 

@@ -4,7 +4,7 @@ Only a mission that passed validation reaches `save` (the protocol calls it afte
 `validate` returns Ok, and sends MISSION_ACK only once it returned), so a failed or
 interrupted upload never touches the file. A write goes to a temporary file in the same
 directory, is fsynced and renamed over the old one, whose previous content is kept as
-`mission.json.bak` (autopilot.config.statefile.write_atomic): a crash leaves either the old or
+`mission.json.bak` (autopilot.statefile.write_atomic): a crash leaves either the old or
 the new mission, never half of one. The file carries the content hash of its items, so a
 torn or bit-rotted file is detected on load; a damaged file is kept aside and the previous
 good copy flown instead (`MissionStore.load`).
@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from autopilot.config.statefile import DamagedStateFile, Loaded, load_state, parse_json, read_text, write_atomic
+from autopilot.statefile import DamagedStateFile, Loaded, load_state, parse_json, read_text, write_atomic
 from autopilot.mission.items import Mission, MissionItem
 
 FORMAT = "auv-mission"
@@ -31,7 +31,7 @@ class MissionStore:
     """The accepted mission on disk. `load()` never raises: a missing file is an empty mission;
     a damaged one is kept aside and its previous good copy (mission.json.bak) loaded, else an
     empty mission; `load_error` is then a sentence for STATUSTEXT / the log and `loaded` says
-    what was found (autopilot.config.statefile.Loaded)."""
+    what was found (autopilot.statefile.Loaded)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
@@ -83,7 +83,7 @@ def read_mission(path: str | Path) -> Mission:
 
 def write_mission(path: str | Path, mission: Mission) -> None:
     """Write atomically and durably, the previous file kept as `<name>.bak`
-    (autopilot.config.statefile.write_atomic)."""
+    (autopilot.statefile.write_atomic)."""
     payload = {"format": FORMAT, "version": VERSION, "hash": mission.content_hash,
                "items": [item.to_json() for item in mission.items]}
     write_atomic(Path(path), json.dumps(payload, indent=1, allow_nan=False))

@@ -30,7 +30,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from autopilot.config.statefile import Loaded, fsync_directory
+from autopilot.statefile import Loaded, fsync_directory
 from autopilot.requests import Event, Severity
 
 

@@ -13,18 +13,15 @@ The default connection, udpin:127.0.0.1:14550, listens where the autopilot's def
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable, Iterable, Sequence
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from autopilot.mav import mavlink2, mavutil
 
-from autopilot.links.gcs.signing import now_timestamp  # noqa: E402
-from autopilot.mission.items import Mission, MissionItem, f32  # noqa: E402
+from autopilot.links.gcs.signing import now_timestamp
+from autopilot.mission.items import Mission, MissionItem, f32
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
 GCS_SYSTEM_ID = 255                  # the usual ground-station system id

@@ -14,7 +14,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from autopilot.config import load_autopilot_config  # noqa: E402
-from autopilot.config.statefile import backup_path  # noqa: E402
+from autopilot.statefile import backup_path  # noqa: E402
 from autopilot.control.controller import TrackingController  # noqa: E402
 from autopilot.frames import StateFrame  # noqa: E402
 from autopilot.links.gcs import service as service_module  # noqa: E402

@@ -10,7 +10,7 @@ import os
 import pytest
 
 from autopilot.config import load_autopilot_config
-from autopilot.config.statefile import DamagedStateFile, backup_path, load_state, sealed_json, write_atomic
+from autopilot.statefile import DamagedStateFile, backup_path, load_state, sealed_json, write_atomic
 from autopilot.links.gcs.params import ParamTable, load_saved_parameters, read_overrides, save_overrides
 from autopilot.mission.items import GeodeticOrigin, Mission, waypoint_item
 from autopilot.mission.runner import MissionRunner

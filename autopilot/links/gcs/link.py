@@ -24,19 +24,16 @@ simulated time.
 
 from __future__ import annotations
 
-import os
 import struct
 import time
 from pathlib import Path
 from typing import Callable
 
-os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from autopilot.mav import mavlink2, mavutil
 
-from autopilot.links.gcs.signing import UNSIGNED_ALLOWED, SignedMAVLink, allow_unsigned  # noqa: E402
-from autopilot.links.gcs.telemetry import StreamSchedule  # noqa: E402
+from autopilot.links.gcs.signing import UNSIGNED_ALLOWED, SignedMAVLink, allow_unsigned
+from autopilot.links.gcs.telemetry import StreamSchedule
 
 _TLOG_STAMP = struct.Struct(">Q")
 MAX_DATAGRAMS = 64          # per wake-up and link

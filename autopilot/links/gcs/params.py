@@ -12,7 +12,7 @@ value of the configuration's validated values and rebuilds the typed configurati
 loader's own cross-field rules (`AutopilotConfig.with_values`). Persistence (`load_overrides`,
 `save_overrides`) is a small JSON file of the values that differ from the configuration,
 with a checksum, written atomically with its previous copy kept, in the state directory
-(autopilot.config.state_dir, autopilot.config.statefile).
+(autopilot.config.state_dir, autopilot.statefile).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from typing import Any
 from autopilot.config import AutopilotConfig
 from autopilot.config.reference import cell
 from autopilot.config.schema import CHOICE, MAVLINK_PARAMS, VECTOR, Param
-from autopilot.config.statefile import (DamagedStateFile, Loaded, load_state, parse_json, read_text, sealed_json,
+from autopilot.statefile import (DamagedStateFile, Loaded, load_state, parse_json, read_text, sealed_json,
                                         unseal_json, write_atomic)
 from autopilot.config_io import ConfigError
 from autopilot.control.conditions import check_gain_conditions
@@ -208,7 +208,7 @@ def load_overrides(path: Path) -> dict[str, float]:
 
 def load_saved_parameters(path: Path) -> Loaded[dict[str, float]]:
     """Start-up: the saved values, a damaged file kept aside and its previous good copy
-    (params.json.bak) used instead (autopilot.config.statefile.load_state). Never raises on a
+    (params.json.bak) used instead (autopilot.statefile.load_state). Never raises on a
     damaged file: with no good copy the configuration's values apply, as ArduPilot loads its
     defaults when its parameter storage is corrupt."""
     return load_state(Path(path), read_overrides)

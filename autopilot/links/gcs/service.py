@@ -16,24 +16,22 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import struct
 from pathlib import Path
 from typing import Callable, Protocol
 
 import numpy as np
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from autopilot.mav import mavlink2
 
-from autopilot.config import AutopilotConfig  # noqa: E402
-from autopilot.links.gcs import telemetry  # noqa: E402
-from autopilot.links.gcs.link import GcsLink  # noqa: E402
-from autopilot.links.gcs.signing import is_disable_key  # noqa: E402
-from autopilot.links.gcs.params import BY_NAME, PARAMS, ParamTable, save_overrides  # noqa: E402
-from autopilot.links.gcs.telemetry import STREAM_BY_ID, STREAM_IDS, Snapshot  # noqa: E402
-from autopilot.mission.progress import ProgressEvent, ProgressKind  # noqa: E402
-from autopilot.requests import (Arm, ChangeSpeed, Disarm, Event, GuidedPosition, GuidedVelocity, Outcome,  # noqa: E402
+from autopilot.config import AutopilotConfig
+from autopilot.links.gcs import telemetry
+from autopilot.links.gcs.link import GcsLink
+from autopilot.links.gcs.signing import is_disable_key
+from autopilot.links.gcs.params import BY_NAME, PARAMS, ParamTable, save_overrides
+from autopilot.links.gcs.telemetry import STREAM_BY_ID, STREAM_IDS, Snapshot
+from autopilot.mission.progress import ProgressEvent, ProgressKind
+from autopilot.requests import (Arm, ChangeSpeed, Disarm, Event, GuidedPosition, GuidedVelocity, Outcome,
                                 Request, ReturnToLaunch, SetMode, Severity, StartMission)
 
 M = mavlink2

@@ -21,17 +21,15 @@ would make every genuine frame of that stream "old" (the C library checks the si
 from __future__ import annotations
 
 import hashlib
-import os
 import re
 import stat
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from autopilot.mav import mavlink2
 
-from autopilot.config.statefile import (DamagedStateFile, Loaded, load_state, parse_json, read_text,  # noqa: E402
+from autopilot.statefile import (DamagedStateFile, Loaded, load_state, parse_json, read_text,
                                         sealed_json, unseal_json, write_atomic)
 
 UNSIGNED_ALLOWED = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
@@ -92,7 +90,7 @@ _WHAT = "signing timestamp file"
 
 class TimestampStore:
     """The last signing timestamp, persisted as the other state files are
-    (autopilot/config/statefile.py: atomic, the previous copy kept, sealed by a checksum):
+    (autopilot/statefile.py: atomic, the previous copy kept, sealed by a checksum):
     `boot()` is where this boot starts, `save(ts)` records progress."""
 
     FORMAT, VERSION = "auv-signing-timestamp", 1

@@ -11,17 +11,15 @@ relative_alt = −depth), velocities in the NED frame, angles in rad, heading in
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
 import pymap3d
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from autopilot.mav import mavlink2
 
-from autopilot.config import Geodetic  # noqa: E402
-from autopilot.geometry import quat_to_euler, quat_to_rot  # noqa: E402
+from autopilot.config import Geodetic
+from autopilot.geometry import quat_to_euler, quat_to_rot
 
 M = mavlink2
 
