@@ -19,12 +19,15 @@ if [ ! -f "$stamp" ]; then
   rm -f "$venv"/.installed-*
   touch "$stamp"
 fi
+# Test files run in parallel, one worker per core up to 4, a file's tests on one worker (their
+# shared processes and fixtures stay together); `-n 0` after the command runs them serially.
+parallel="-n auto --maxprocesses 4 --dist loadfile"
 cmd="${1:-demo}"
 shift || true
 case "$cmd" in
   demo) exec "$venv/bin/auv" demo "$@" ;;
-  test) exec "$venv/bin/python" -m pytest "$@" ;;
-  fast) exec "$venv/bin/python" -m pytest -m "unit or model" "$@" ;;
+  test) exec "$venv/bin/python" -m pytest $parallel "$@" ;;
+  fast) exec "$venv/bin/python" -m pytest $parallel -m "unit or model" "$@" ;;
   fuzz) exec "$venv/bin/python" benchmarks/fuzz.py "$@" ;;
   *) echo "usage: ./dev.sh demo|test|fast|fuzz [options]" >&2; exit 2 ;;
 esac

@@ -7,7 +7,7 @@ does not start with "_" is a command module (the "_" modules are what several co
 so a new subcommand is one new file and no edit here.
 
 Only the module of the command being run is imported: `auv --help` reads the COMMANDS
-literals from the sources, so a command that does not fly never loads numpy, numba or scipy
+literals from the sources, so a command that does not fly never loads numpy, the compiled laws or scipy
 because another one does (tests/unit/test_cli_startup.py).
 
 Exit codes: 0 success, 1 the command ran but failed (e.g. a run diverged, a file could not be
