@@ -9,12 +9,9 @@ convention of servos and ESCs (and what the `auv` client reads back).
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from autopilot.mav import mavlink2
 
 M = mavlink2
 PWM_CENTRE_US = 1500
