@@ -13,6 +13,7 @@ figures are not the mission's.
     .venv/bin/python benchmarks/reliability.py                          # the sweep of docs/RELIABILITY.md
     .venv/bin/python benchmarks/reliability.py --loss 0 0.3 --delay 0 50 --duration 40
     .venv/bin/python benchmarks/reliability.py --waypoints --loss 0 0.3 --delay 0 50
+    .venv/bin/python benchmarks/reliability.py --vehicle remus100 --loss 0 0.3 --delay 0 50 --duration 300 --window 40
 
 --waypoints flies config/missions/box.toml instead (calm scenario), uploaded and started over
 a GCS link with the `auv` command as an operator does (`auv mission upload`, `auv start
@@ -35,6 +36,7 @@ import numpy as np
 
 from autopilot.runtime.tick_log import FAILSAFE_CODES, read_tick_log
 from auv_tools.sitl_pair import Flight, FlightSpec, free_port
+from autopilot.vehicle_file import DEFAULT_VEHICLE_NAME, VehicleFile, read_vehicle_file
 from simulator.scenario import SCENARIO_DIR
 
 SETTLE_M = 0.1
@@ -69,10 +71,11 @@ def settle_time(t: np.ndarray, err: np.ndarray, bound: float = SETTLE_M) -> floa
     return float(t[above[-1] + 1])
 
 
-def fly(tmp: Path, loss: float, delay_ms: float, duration: float, seed: int) -> dict:
+def fly(tmp: Path, loss: float, delay_ms: float, duration: float, seed: int, vehicle: VehicleFile) -> dict:
     log = tmp / f"loss{loss:g}-delay{delay_ms:g}.auvlog"
     sim_faults, ap_faults = fault_spec(loss, delay_ms, seed), fault_spec(loss, delay_ms, seed + 1)
-    spec = FlightSpec(lockstep=False, speed=1.0, duration=duration, log=log,
+    spec = FlightSpec(lockstep=False, speed=1.0, duration=duration, log=log, vehicle=vehicle.file,
+                      mission=vehicle.mission,
                       sim_args=["--faults", sim_faults] if sim_faults else [],
                       autopilot_args=["--faults", ap_faults] if ap_faults else [])
     flight = Flight(spec, ready_timeout=60.0).start()
@@ -142,7 +145,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--json", type=Path, help="also write the table as JSON")
     ap.add_argument("--waypoints", action="store_true", help="fly config/missions/box.toml over a GCS link instead")
+    ap.add_argument("--vehicle", default=DEFAULT_VEHICLE_NAME, metavar="NAME|FILE",
+                    help="the vehicle, its scenario and its mission (default paper; remus100: the finned vehicle)")
     args = ap.parse_args(argv)
+    vehicle = read_vehicle_file(args.vehicle)
+    if args.waypoints and vehicle.name != DEFAULT_VEHICLE_NAME:
+        ap.error("--waypoints flies the paper vehicle's calm scenario only")
     load0 = os.getloadavg()[0]
     rows = []
     with tempfile.TemporaryDirectory(prefix="auv-reliability-") as tmp:
@@ -157,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
                           f"failsafes {row['failsafes']}", flush=True)
                     continue
                 t0 = time.monotonic()
-                row = summarise(fly(Path(tmp), loss, delay, args.duration, args.seed), args.window)
+                row = summarise(fly(Path(tmp), loss, delay, args.duration, args.seed, vehicle), args.window)
                 row["wall_s"] = time.monotonic() - t0
                 rows.append(row)
                 verdict = "failsafe" if row["failsafe_ticks"] else ("settled" if np.isfinite(row["settle_s"]) else "not settled")
