@@ -10,6 +10,7 @@ named (autopilot.config_io).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -21,8 +22,9 @@ from autopilot.config.schema import (AUTOPILOT_SECTIONS, CONFIG_PROFILE_DEFAULT,
                                      read_values)
 from autopilot.config_io import ConfigError, Table
 from autopilot.control.join import JoinParams
-from autopilot.control.params import (DERIVATIVE_MODES, ControlModel, ControllerParams, DerivativeOptions,
-                                      InnerGains, IntegratorParams, Limits, OuterGains, control_model)
+from autopilot.control.params import (DERIVATIVE_MODES, AttitudeGuard, ControlModel, ControllerParams,
+                                      DerivativeOptions, InnerGains, IntegratorParams, Limits, OuterGains,
+                                      control_model)
 from autopilot.guidance.envelope import Envelope
 
 __all__ = ["AutopilotConfig", "ConfigError", "CONFIG_DIR", "CONFIG_PROFILE_DEFAULT", "CONTROLLER_KEYS",
@@ -126,15 +128,27 @@ def _model(v: Mapping[str, Any]) -> ControlModel:
     return model
 
 
+def _join(v: Mapping[str, Any]) -> JoinParams:
+    f = _fields(v, "join")
+    f["climb_max"] = math.radians(f.pop("climb_max_deg"))
+    return JoinParams(**f)
+
+
+def _attitude(v: Mapping[str, Any]) -> AttitudeGuard:
+    f = _fields(v, "attitude")
+    return AttitudeGuard(roll_max=math.radians(f["roll_max_deg"]), pitch_max=math.radians(f["pitch_max_deg"]),
+                         k_roll=f["k_roll"], k_pitch=f["k_pitch"])
+
+
 def controller_params(v: Mapping[str, Any]) -> ControllerParams:
-    """ControllerParams from the values of the controller sections ([model] … [join])."""
+    """ControllerParams from the values of the controller sections ([model] … [attitude])."""
     deriv = v["derivatives.f_p_dot"]
     return ControllerParams(
         model=_model(v), gains=OuterGains(**_fields(v, "gains")),
         integrator=IntegratorParams(**_fields(v, "integrator")), inner=InnerGains(**_fields(v, "inner")),
         limits=Limits(**_fields(v, "limits")),
         derivatives=DerivativeOptions(f_p_dot=DERIVATIVE_MODES.index(deriv), tau=v["derivatives.filter_tau"]),
-        join=JoinParams(**_fields(v, "join")), law=v["controller.law"], use_integral=v["controller.integral"])
+        join=_join(v), attitude=_attitude(v), law=v["controller.law"], use_integral=v["controller.integral"])
 
 
 def build_config(v: Mapping[str, Any], source: str) -> AutopilotConfig:

@@ -21,8 +21,8 @@ from dataclasses import dataclass, replace
 from typing import Any, Iterable
 
 from autopilot.config_io import REQUIRED, ConfigError, Table
-from autopilot.control.join import JoinParams
-from autopilot.control.params import DERIVATIVE_MODES
+from autopilot.control.join import CLIMB_MAX_DEG, JoinParams
+from autopilot.control.params import DERIVATIVE_MODES, AttitudeGuard
 from autopilot.guidance.envelope import END_ACTIONS, Envelope
 
 PROFILES = ("paper", "tuned", "simple", "baseline")
@@ -206,6 +206,7 @@ def section(path: str, scope: str, doc: str, *params: Param, required: bool = Tr
 
 _ENV = Envelope()
 _JOIN = JoinParams()
+_GUARD = AttitudeGuard()
 
 SECTIONS: tuple[Section, ...] = (
     section("model", "controller", "Control model of Section IV: axisymmetric, diagonal estimates. "
@@ -269,14 +270,41 @@ SECTIONS: tuple[Section, ...] = (
                               "plus a learnt correction)", DERIVATIVE_MODES, "model"),
             num("filter_tau", "filter time constant of the f_p derivative (filtered, hybrid)", 0.1,
                 Range(1e-3, 10.0), "s", mavlink="DRV_TAU", mav_index=22)),
-    section("join", "controller", "Join manoeuvre (autopilot/control/join.py): fly a virtual reference "
-                                  "from the vehicle's state to xi_r instead of handing the law the whole "
-                                  "initial error.",
+    section("join", "controller", "Start and rejoin strategy (autopilot/control/rejoin.py): fly a virtual "
+                                  "reference from the vehicle's state to xi_r, a turn leg (turn.py) then the "
+                                  "join (join.py), instead of handing the law the whole initial error.",
             flag("enabled", "join each new reference from the vehicle's state", _JOIN.enabled),
             num("speed", "closing speed of the offset, over the reference's", _JOIN.speed, POSITIVE, "m/s"),
             num("ramp", "smooth ramp of the closing speed (each end)", _JOIN.ramp, POSITIVE, "s"),
-            num("tau", "blend from the vehicle's velocity (+ lead) to the reference's", _JOIN.tau, POSITIVE, "s"),
-            num("lead", "initial speed of the virtual reference ahead along the axis", _JOIN.lead, NONNEG, "m/s"),
+            num("tau", "blend from the velocity the join starts with to the closing velocity", _JOIN.tau,
+                POSITIVE, "s"),
+            num("lead", "initial speed of the virtual reference ahead along the axis (the turn leg's "
+                        "least initial speed)", _JOIN.lead, NONNEG, "m/s"),
+            num("turn_rate", "bound on the turn leg's rate of turn; 0: no turn leg, the join starts from "
+                             "the vehicle's velocity", _JOIN.turn_rate, Range(0.0, 2.0), "rad/s"),
+            num("turn_speed", "largest speed of the virtual reference while it turns", _JOIN.turn_speed,
+                Range(0.1, 5.0), "m/s"),
+            num("turn_share", "share of the smaller of the yaw and pitch torque limits the turn's Munk "
+                              "moment may take (bounds the turn rate at speed, docs/controller.md)",
+                _JOIN.turn_share, Range(0.0, 1.0, lo_open=True, hi_open=True)),
+            num("turn_ramp", "shortest ramp of the turn rate and of the turn's speed change", _JOIN.turn_ramp,
+                POSITIVE, "s"),
+            num("climb_max_deg", "largest climb or dive angle of the virtual path (as [mission] "
+                                 "max_climb_angle_deg for missions)", CLIMB_MAX_DEG,
+                Range(0.0, 60.0, lo_open=True), "deg"),
+            num("speed_min", "slowest virtual reference: a vehicle ahead of its reference waits at this "
+                             "speed", _JOIN.speed_min, POSITIVE, "m/s"),
+            num("speed_max", "fastest virtual reference while it closes after a turn leg (below the "
+                             "vehicle's top speed)", _JOIN.speed_max, POSITIVE, "m/s"),
+            required=False),
+    section("attitude", "controller", "Attitude protection (autopilot/control/attitude.py): the commanded "
+                                      "rates never drive roll or pitch beyond these limits, and bring a "
+                                      "vehicle beyond them back.",
+            num("roll_max_deg", "roll limit; 0: off", 0.0, Range(0.0, 90.0, hi_open=True), "deg"),
+            num("pitch_max_deg", "pitch limit; 0: off", 0.0, Range(0.0, 80.0), "deg"),
+            num("k_roll", "barrier rate: the roll rate towards the limit is at most k_roll times the "
+                          "roll still left", _GUARD.k_roll, Range(0.01, 100.0), "1/s"),
+            num("k_pitch", "barrier rate of the pitch limit", _GUARD.k_pitch, Range(0.01, 100.0), "1/s"),
             required=False),
     section("limits", "controller", "Actuator full scale, used by the saturation stage and the bus "
                                     "normalisation; the vehicle's, so they apply to every profile.",

@@ -1,8 +1,11 @@
 """The tracking controller: one control tick of the cascade, as a pure function.
 
     reference (ξ_r, v_r, v̇_r, v̈_r) → integrator (29) → augmented reference (30)
-    → outer loop (25)/(27) or (21) → (T, Ω_d, Ω̇_d) → inner loop (14) → saturation
-    → (T, Γ, flags) → integrator updates (anti-windup from the flags)
+    → outer loop (25)/(27) or (21) → (T, Ω_d, Ω̇_d) → rate bound, attitude guard
+    → inner loop (14) → saturation → (T, Γ, flags) → integrator updates (anti-windup from the flags)
+
+With the start and rejoin strategy on ([join], autopilot.control.rejoin) the reference the
+law sees is the virtual ξ_v of the turn leg and the join instead of ξ_r.
 
 `TrackingController.step(state, measurement, reference, dt)` returns the command, the next
 state and diagnostics, so the same object runs in a unit test, in `auv paper`, and in the
@@ -18,15 +21,17 @@ from numba import njit
 
 from autopilot.control.inner import inner_integrator_step, inner_torque
 from autopilot.control.integrator import integrator_accel, integrator_jerk, integrator_step, sat, sat_rate
-from autopilot.control.join import join_offset, read_join
+from autopilot.control.attitude import attitude_guard
+from autopilot.control.join import read_join
 from autopilot.control.layout import Layout
 from autopilot.control.outer import (alpha_r, alpha_r_rate, apparent_force, apparent_force_rate,
                                      momentum_rate, proposed_attitude, simple_attitude,
                                      thrust_command)
 from autopilot.control.params import (LAW_SIMPLE, LAWS, PARAMS, ControllerParams, check_model,
-                                      read_derivatives, read_gains, read_inner, read_integrator,
-                                      read_limits, read_model)
+                                      read_attitude, read_derivatives, read_gains, read_inner,
+                                      read_integrator, read_limits, read_model)
 from autopilot.control.reference import ReferenceSample
+from autopilot.control.rejoin import JOIN, virtual_reference
 from autopilot.control.saturation import clip_axis, saturate
 from autopilot.geometry import cross
 
@@ -47,14 +52,6 @@ DIAG = Layout([
 DIAG_FIELDS = DIAG.columns
 N_DIAG = DIAG.size
 
-JOIN = Layout([
-    ("phase", 1),                      # 0 not started, 1 joining, 2 done
-    ("elapsed", 1, "s"),
-    ("e0", 3, "m"),                    # e₀ = ξ − ξ_r at engagement
-    ("w0", 3, "m/s"),                  # w₀ = v + c r₁ − v_r at engagement
-])
-"""The join manoeuvre's state (join.py), a block of STATE."""
-
 STATE = Layout([
     ("I", 3, "m"),                     # I_ξ̃ (29)
     ("I_dot", 3, "m/s"),               # İ_ξ̃
@@ -67,11 +64,10 @@ STATE = Layout([
 """ControllerState.x."""
 STATE_SIZE = STATE.size
 JOIN_STATE = STATE.slice("join")
-"""The join manoeuvre's part of ControllerState.x (phase, elapsed, e₀, w₀)."""
+"""The start and rejoin strategy's part of ControllerState.x (rejoin.JOIN)."""
 
 _P = PARAMS.indices()
 _S = STATE.indices()
-_J = JOIN.indices()
 _D = DIAG.indices()
 
 
@@ -195,30 +191,12 @@ def _rotate_on_sphere(u, Omega_u, dt):
 
 
 @njit(cache=True)
-def _join(join, J, xi, R, v, xi_r, v_r, a_r, j_r, dt):
-    """The virtual reference ξ_v = ξ_r + e of the join manoeuvre and the next join state J."""
-    if not join.enabled or J[_J.phase] == 2.0:
-        return xi_r, v_r, a_r, j_r, J, 0.0                      # the caller copies J into S_next
-    J_next = J.copy()
-    if J[_J.phase] == 0.0:                                      # engage: capture e₀ and w₀
-        J_next[_J.phase] = 1.0
-        J_next[_J.elapsed] = 0.0
-        J_next[_J.e0] = xi - xi_r
-        J_next[_J.w0] = v + join.lead * R[:, 0] - v_r
-    e, e_d, e_dd, e_ddd, done = join_offset(J_next[_J.elapsed], J_next[_J.e0], J_next[_J.w0],
-                                            join.speed, join.ramp, join.tau)
-    J_next[_J.elapsed] += dt
-    if done:
-        J_next[_J.phase] = 2.0
-    return xi_r + e, v_r + e_d, a_r + e_dd, j_r + e_ddd, J_next, np.sqrt(e @ e)
-
-
-@njit(cache=True)
-def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, join,
+def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, join, guard,
            I, I_dot, u, f_filt, f_init, J, xi, R, V, Omega, xi_r_true, v_r, a_r, j_r, dt):
     """Outer loop and its state updates: (T, Ω_d, Ω̇_d) and the next I_ξ̃, İ_ξ̃, u, f_filt, join."""
     v = R @ V
-    xi_r, v_r, a_r, j_r, J_next, join_offset_norm = _join(join, J, xi, R, v, xi_r_true, v_r, a_r, j_r, dt)
+    xi_r, v_r, a_r, j_r, J_next, join_offset_norm = virtual_reference(
+        join, model, limits, J, xi, R, V, xi_r_true, v_r, a_r, j_r, dt)
     xi_tilde = xi - xi_r                                        # (6)
     xi_tilde_dot = v - v_r
     if use_integral:
@@ -266,6 +244,7 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
         # turn (Ω_d grows as 1/(1 + uᵀRᵀγ) near the antipode) from saturating every torque.
         Omega_d_dot = sat_rate(Omega_d, Omega_d_dot, gains.omega_max)
         Omega_d = sat(Omega_d, gains.omega_max)
+    Omega_d, Omega_d_dot = attitude_guard(guard, R, Omega, Omega_d, Omega_d_dot)
     if use_integral:
         I_next, I_dot_next = integrator_step(I, I_dot, I_ddot, dt)
     else:
@@ -298,16 +277,17 @@ def _unpack(P):
     """The NamedTuples of a packed ControllerParams, and its law and integral flags."""
     return (read_model(P[_P.model]), read_gains(P[_P.gains]), read_integrator(P[_P.integrator]),
             read_inner(P[_P.inner]), read_limits(P[_P.limits]), read_derivatives(P[_P.derivatives]),
-            read_join(P[_P.join]), P[_P.law] == LAW_SIMPLE, P[_P.use_integral] != 0.0)
+            read_join(P[_P.join]), read_attitude(P[_P.attitude]), P[_P.law] == LAW_SIMPLE,
+            P[_P.use_integral] != 0.0)
 
 
 @njit(cache=True)
 def _tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
     """Outer and inner loop at one rate in one compiled call (the hot path of campaigns)."""
-    model, gains, integ, inner, limits, deriv, join, simple, use_integral = _unpack(P)
+    model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = _unpack(P)
     I, I_dot, u, I_Omega, f_filt, f_primed, J = _unpack_state(S)
     T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(
-        model, gains, integ, limits, deriv.f_p_dot, deriv.tau, simple, use_integral, join,
+        model, gains, integ, limits, deriv.f_p_dot, deriv.tau, simple, use_integral, join, guard,
         I, I_dot, u, f_filt, f_primed, J, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
     T, Gamma, flags, I_Omega_next = _inner(model, inner, limits, I_Omega, R, V, Omega, T_cmd,
                                            Omega_d, Omega_d_dot, dt, diag)
@@ -318,10 +298,10 @@ def _tick(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
 
 @njit(cache=True)
 def _outer_packed(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
-    model, gains, integ, inner, limits, deriv, join, simple, use_integral = _unpack(P)
+    model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = _unpack(P)
     I, I_dot, u, I_Omega, f_filt, f_primed, J = _unpack_state(S)
     T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(
-        model, gains, integ, limits, deriv.f_p_dot, deriv.tau, simple, use_integral, join,
+        model, gains, integ, limits, deriv.f_p_dot, deriv.tau, simple, use_integral, join, guard,
         I, I_dot, u, f_filt, f_primed, J, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
     S_next = _pack_state(I_next, I_dot_next, u_next, I_Omega, f_filt, True, J_next)
     return T_cmd, Omega_d, Omega_d_dot, S_next, diag
@@ -329,7 +309,7 @@ def _outer_packed(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
 
 @njit(cache=True)
 def _inner_packed(P, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
-    model, gains, integ, inner, limits, deriv, join, simple, use_integral = _unpack(P)
+    model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = _unpack(P)
     T, Gamma, flags, I_Omega_next = _inner(model, inner, limits, S[_S.I_Omega], R, V, Omega, T_cmd,
                                            Omega_d, Omega_d_dot, dt, diag)
     S_next = S.copy()

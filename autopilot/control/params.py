@@ -128,6 +128,15 @@ class DerivativeOptions(NamedTuple):
     tau: float            # s, filter time constant ("filtered", "hybrid")
 
 
+class AttitudeGuard(NamedTuple):
+    """Roll and pitch limits of the attitude protection (autopilot.control.attitude); 0: off."""
+
+    roll_max: float = 0.0     # rad, |φ| the commanded rates never drive beyond
+    pitch_max: float = 0.0    # rad, |θ| likewise
+    k_roll: float = 1.0       # 1/s, barrier rate: |φ̇_d| towards the limit ≤ k_roll (φ_max − |φ|)
+    k_pitch: float = 1.0      # 1/s, likewise for θ
+
+
 class ControllerParams(NamedTuple):
     """Everything one controller instance needs; `law` is one of LAWS."""
 
@@ -140,6 +149,7 @@ class ControllerParams(NamedTuple):
     law: str = "proposed"
     use_integral: bool = True
     join: JoinParams = JoinParams()
+    attitude: AttitudeGuard = AttitudeGuard()
 
 
 PARAMS = Layout.of(ControllerParams, choices={"law": LAWS})
@@ -151,6 +161,7 @@ _I = Layout.of(IntegratorParams).indices()
 _N = Layout.of(InnerGains).indices()
 _L = Layout.of(Limits).indices()
 _D = Layout.of(DerivativeOptions).indices()
+_A = Layout.of(AttitudeGuard).indices()
 
 
 @njit(cache=True)
@@ -189,3 +200,9 @@ def read_limits(B):
 @njit(cache=True)
 def read_derivatives(B):
     return DerivativeOptions(f_p_dot=int(B[_D.f_p_dot]), tau=B[_D.tau])
+
+
+@njit(cache=True)
+def read_attitude(B):
+    return AttitudeGuard(roll_max=B[_A.roll_max], pitch_max=B[_A.pitch_max], k_roll=B[_A.k_roll],
+                         k_pitch=B[_A.k_pitch])

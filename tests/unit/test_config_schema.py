@@ -43,7 +43,8 @@ def test_every_key_of_the_shipped_files_is_declared_and_within_its_range(file):
 
 
 def test_every_declaration_has_a_doc_and_numbers_a_unit_or_a_reason_not_to():
-    unitless = {"baseline.yaw.zeta", "baseline.pitch.zeta", "baseline.roll.zeta", "mission.max_items"}
+    unitless = {"baseline.yaw.zeta", "baseline.pitch.zeta", "baseline.roll.zeta", "mission.max_items",
+                "join.turn_share"}
     for p in PARAM.values():
         assert p.doc and "\n" not in p.doc, f"{p.key}: a one-line doc is required"
         if p.kind in (FLOAT, VECTOR) and p.key not in unitless:

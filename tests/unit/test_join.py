@@ -9,7 +9,7 @@ import pytest
 
 from autopilot.config import load_autopilot_config
 from autopilot.control.controller import Measurement, TrackingController
-from autopilot.control.join import TAU_SPAN, JoinParams, closing_profile, join_offset
+from autopilot.control.join import TAU_SPAN, JoinParams, blend_coefficients, closing_profile, join_offset
 from autopilot.control.reference import CircleReference
 from autopilot.geometry import euler_to_quat, quat_to_rot
 
@@ -38,19 +38,57 @@ def test_closing_profile_derivatives_match_finite_differences(D):
             assert abs(fd - f[1][n + 1]) < 1e-5, (t, n)
 
 
+def _straight(w0):
+    """c₁, c₂, c₃ of issue 6's blend w₀ t e^(−t/τ): the join straight from the vehicle."""
+    return w0, np.zeros(3), np.zeros(3)
+
+
+def test_straight_blend_is_w0_t_exp():
+    w0 = np.array([0.3, -0.2, 0.1])
+    c1, c2, c3 = blend_coefficients(w0, -2.0 * w0 / TAU, 3.0 * w0 / TAU ** 2, TAU)
+    assert np.allclose(c1, w0) and np.allclose(c2, 0.0) and np.allclose(c3, 0.0)
+
+
 def test_join_offset_starts_at_the_vehicle_and_ends_on_the_reference():
     e0 = np.array([-20.0, 15.0, 10.0])
     w0 = np.array([0.13, 0.48, 0.0]) - np.array([1.0, 0.0, 0.0])
-    e, e_d, _, _, done = join_offset(0.0, e0, w0, SPEED, RAMP, TAU)
+    e, e_d, _, _, done = join_offset(0.0, e0, *_straight(w0), 0.0, SPEED, RAMP, TAU)
     assert np.allclose(e, e0) and np.allclose(e_d, w0) and not done
-    e, e_d, e_dd, e_ddd, done = join_offset(TAU_SPAN * TAU + 30.0, e0, w0, SPEED, RAMP, TAU)
+    e, e_d, e_dd, e_ddd, done = join_offset(TAU_SPAN * TAU + 30.0, e0, *_straight(w0), 0.0, SPEED, RAMP, TAU)
     assert done and not np.any(e) and not np.any(e_d) and not np.any(e_dd) and not np.any(e_ddd)
     h = 1e-4
     for t in np.linspace(0.1, 40.0, 53):
-        f = [join_offset(t + k * h, e0, w0, SPEED, RAMP, TAU) for k in (-1, 0, 1)]
+        f = [join_offset(t + k * h, e0, *_straight(w0), 0.0, SPEED, RAMP, TAU) for k in (-1, 0, 1)]
         for n in range(3):
             fd = (f[2][n] - f[0][n]) / (2 * h)
             assert np.allclose(fd, f[1][n + 1], atol=1e-5), (t, n)
+
+
+def test_join_after_a_turn_leg_starts_with_its_velocity_acceleration_and_jerk():
+    """The closing leg handed over from a turn leg: ė, ë, e⃛ at t = 0 are the leg's (C³)."""
+    e0 = np.array([-12.0, 4.0, 3.0])
+    e_hat = e0 / np.linalg.norm(e0)
+    s0 = 0.4
+    W1, W2, W3 = np.array([0.5, 0.2, -0.1]), np.array([0.05, -0.1, 0.02]), np.array([0.01, 0.0, -0.02])
+    c1, c2, c3 = blend_coefficients(W1 + s0 * e_hat, W2, W3, TAU)
+    h = 1e-3
+    f = [join_offset(k * h, e0, c1, c2, c3, s0, SPEED, RAMP, TAU) for k in range(4)]
+    assert np.allclose(f[0][0], e0)
+    assert np.allclose(f[0][1], W1, atol=1e-12)
+    assert np.allclose(f[0][2], W2, atol=1e-9)
+    assert np.allclose(f[0][3], W3, atol=1e-9)
+    for t in np.linspace(0.1, 40.0, 41):
+        g = [join_offset(t + k * 1e-4, e0, c1, c2, c3, s0, SPEED, RAMP, TAU) for k in (-1, 0, 1)]
+        for n in range(3):
+            assert np.allclose((g[2][n] - g[0][n]) / 2e-4, g[1][n + 1], atol=1e-5), (t, n)
+
+
+@pytest.mark.parametrize("D,v0", [(27.0, 0.6), (2.0, 0.6), (0.5, 1.5)])
+def test_closing_profile_from_a_moving_start_covers_the_distance(D, v0):
+    ts = np.linspace(0.0, 60.0, 6001)
+    prof = np.array([closing_profile(t, D, SPEED, RAMP, v0)[:2] for t in ts])
+    assert prof[0, 1] == pytest.approx(v0) and abs(prof[-1, 0] - D) < 1e-12
+    assert np.all(np.diff(prof[:, 0]) >= -1e-12) and prof[:, 1].max() <= max(SPEED, v0) + 1e-12
 
 
 def _tracking(join: JoinParams) -> TrackingController:

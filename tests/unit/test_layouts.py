@@ -83,10 +83,10 @@ def _floats():
 
 def _compiled_params(P: np.ndarray) -> ControllerParams:
     """ControllerParams rebuilt from what the compiled _unpack reads out of P."""
-    model, gains, integ, inner, limits, deriv, join, simple, use_integral = controller._unpack(P)
+    model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = controller._unpack(P)
     return ControllerParams(model=model, gains=gains, integrator=integ, inner=inner, limits=limits,
                             derivatives=deriv, law="simple" if simple else "proposed",
-                            use_integral=use_integral, join=join)
+                            use_integral=use_integral, join=join, attitude=guard)
 
 
 def _flips(P: np.ndarray):

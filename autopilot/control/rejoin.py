@@ -1,0 +1,130 @@
+"""The start and rejoin strategy: what the law is asked to track from engagement to the reference.
+
+When the controller engages (arm, a mode change, a new mission: ControlCore.retarget), the
+law is not handed ξ_r but a virtual reference ξ_v with its derivatives v_v, a_v, j_v, so
+(25)–(37) are unchanged and only their input is shaped:
+
+1. turn leg (autopilot.control.turn), when `turn_rate` > 0: from the vehicle's position,
+   along its axis, turn at a bounded rate and speed to the course of the join, then speed up
+   to the closing speed on that course; ξ_v is integrated here, tick by tick, from the leg's
+   exact v_v, a_v, j_v (a third-order Taylor step: the law sees ξ_v and v_v consistent to
+   O(dt⁴) per tick);
+2. join (autopilot.control.join): ξ_v = ξ_r + e(t), from the turn leg's end (offset e₀,
+   velocity, acceleration and jerk all continuous: ξ_v is C³ across the hand-over) closing e
+   to zero at the join's closing speed, bounded below and in climb (turn.closing_speed);
+3. done: ξ_v = ξ_r.
+
+Without a turn leg the join starts from the vehicle's own state (issue 6's join). The state
+block JOIN lives in the controller state; `TrackingController.rejoin` zeroes it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from autopilot.control.join import blend_coefficients, join_offset
+from autopilot.control.layout import Layout
+from autopilot.control.turn import closing_speed, plan_turn, turn_leg
+
+NOT_STARTED, JOINING, DONE = 0.0, 1.0, 2.0
+"""JOIN.phase."""
+TURN_LEG, CLOSE_LEG = 0.0, 1.0
+"""JOIN.leg while JOINING."""
+
+JOIN = Layout([
+    ("phase", 1),                      # NOT_STARTED, JOINING, DONE
+    ("leg", 1),                        # TURN_LEG, CLOSE_LEG
+    ("elapsed", 1, "s"),               # since engagement
+    ("t_close", 1, "s"),               # elapsed when the closing leg started
+    ("xi_v", 3, "m"),                  # ξ_v along the turn leg (integrated)
+    ("psi0", 1, "rad"),                # turn leg plan (turn.plan_turn)
+    ("gamma0", 1, "rad"),
+    ("d_psi", 1, "rad"),
+    ("d_gamma", 1, "rad"),
+    ("U0", 1, "m/s"),
+    ("U_c", 1, "m/s"),
+    ("omega_t", 1, "rad/s"),
+    ("ramp_t", 1, "s"),
+    ("ramp_u", 1, "s"),
+    ("ramp_b", 1, "s"),
+    ("e0", 3, "m"),                    # closing leg: e at its start
+    ("c1", 3, "m/s"),                  # w(t) = (c1 t + c2 t² + c3 t³) e^(−t/τ)
+    ("c2", 3, "m/s²"),
+    ("c3", 3, "m/s³"),
+    ("s0_dot", 1, "m/s"),              # closing speed at its start
+    ("speed_c", 1, "m/s"),             # closing speed held
+])
+"""The strategy's state, a block of the controller state (controller.STATE)."""
+
+_J = JOIN.indices()
+
+
+@njit(cache=True)
+def _turn(J):
+    return (J[_J.psi0], J[_J.gamma0], J[_J.d_psi], J[_J.d_gamma], J[_J.U0], J[_J.U_c], J[_J.omega_t],
+            J[_J.ramp_t], J[_J.ramp_u], J[_J.ramp_b])
+
+
+@njit(cache=True)
+def _start_turn(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r):
+    Jn[_J.leg] = TURN_LEG
+    Jn[_J.xi_v] = xi
+    plan = plan_turn(join, model, limits, xi, R, V, xi_r, v_r, a_r)
+    (Jn[_J.psi0], Jn[_J.gamma0], Jn[_J.d_psi], Jn[_J.d_gamma], Jn[_J.U0], Jn[_J.U_c], Jn[_J.omega_t],
+     Jn[_J.ramp_t], Jn[_J.ramp_u], Jn[_J.ramp_b]) = plan
+
+
+@njit(cache=True)
+def _start_close(Jn, t, e0, c1, c2, c3, s0_dot, speed_c):
+    Jn[_J.leg] = CLOSE_LEG
+    Jn[_J.t_close] = t
+    Jn[_J.e0] = e0
+    Jn[_J.c1] = c1
+    Jn[_J.c2] = c2
+    Jn[_J.c3] = c3
+    Jn[_J.s0_dot] = s0_dot
+    Jn[_J.speed_c] = speed_c
+
+
+@njit(cache=True)
+def virtual_reference(join, model, limits, J, xi, R, V, xi_r, v_r, a_r, j_r, dt):
+    """ξ_v, v_v, a_v, j_v for this tick, the next JOIN block and |ξ_v − ξ_r|."""
+    if not join.enabled or J[_J.phase] == DONE:
+        return xi_r, v_r, a_r, j_r, J, 0.0                      # the caller copies J into the next state
+    Jn = J.copy()
+    if J[_J.phase] == NOT_STARTED:                              # engage
+        Jn[_J.phase] = JOINING
+        Jn[_J.elapsed] = 0.0
+        if join.turn_rate > 0.0:
+            _start_turn(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r)
+        else:                                                   # straight from the vehicle's state
+            w0 = R @ V + join.lead * R[:, 0] - v_r
+            _start_close(Jn, 0.0, xi - xi_r, w0, np.zeros(3), np.zeros(3), 0.0, join.speed)
+    t = Jn[_J.elapsed]
+    if Jn[_J.leg] == TURN_LEG:
+        psi0, gamma0, d_psi, d_gamma, U0, U_c, omega_t, ramp_t, ramp_u, ramp_b = _turn(Jn)
+        v, a, j, T_end = turn_leg(t, psi0, gamma0, d_psi, d_gamma, U0, join.turn_speed, U_c, omega_t,
+                                  ramp_t, ramp_u, ramp_b)
+        xi_v = Jn[_J.xi_v].copy()
+        if t < T_end:
+            Jn[_J.xi_v] = xi_v + v * dt + a * (0.5 * dt * dt) + j * (dt * dt * dt / 6.0)
+            Jn[_J.elapsed] = t + dt
+            e = xi_v - xi_r
+            return xi_v, v, a, j, Jn, math.sqrt(e @ e)
+        e0 = xi_v - xi_r                                        # hand over at this tick
+        D = math.sqrt(e0 @ e0)
+        e_hat = e0 / D if D > 1e-9 else np.zeros(3)
+        speed_c = closing_speed(v_r, e_hat, join.speed, join.speed_min, join.speed_max, join.climb_max)
+        W1 = v - v_r
+        s0_dot = max(-(W1 @ e_hat), 0.0)
+        c1, c2, c3 = blend_coefficients(W1 + s0_dot * e_hat, a - a_r, j - j_r, join.tau)
+        _start_close(Jn, t, e0, c1, c2, c3, s0_dot, speed_c)
+    e, e_d, e_dd, e_ddd, done = join_offset(t - Jn[_J.t_close], Jn[_J.e0], Jn[_J.c1], Jn[_J.c2], Jn[_J.c3],
+                                            Jn[_J.s0_dot], Jn[_J.speed_c], join.ramp, join.tau)
+    Jn[_J.elapsed] = t + dt
+    if done:
+        Jn[_J.phase] = DONE
+    return xi_r + e, v_r + e_d, a_r + e_dd, j_r + e_ddd, Jn, math.sqrt(e @ e)
