@@ -38,6 +38,20 @@ def fraction(text: str) -> float:
     return value
 
 
+def bounded_float(lo: float, hi: float, unit: str = ""):
+    """An argparse type for a finite number in [lo, hi] (an angle, a speed with a physical range)."""
+    suffix = f" {unit}" if unit else ""
+
+    def parse(text: str) -> float:
+        value = _number(text)
+        if not (math.isfinite(value) and lo <= value <= hi):
+            raise argparse.ArgumentTypeError(f"must be in [{lo:g}, {hi:g}]{suffix}, got {text!r}")
+        return value
+
+    parse.__name__ = f"number in [{lo:g}, {hi:g}]"
+    return parse
+
+
 def positive_int(text: str) -> int:
     """An integer > 0 (counts)."""
     try:

@@ -19,17 +19,20 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, 
                            TimeRemainingColumn)
 from rich.table import Table as RichTable
 
-from autopilot.argtypes import fraction, nonneg_float, positive_float, positive_int
+from autopilot.argtypes import bounded_float, fraction, nonneg_float, positive_float, positive_int
 from autopilot.config.profiles import PROFILE_NAMES
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from auv_tools.commands._run import add_run_files
 
 DEFAULT_OUT = Path("out") / "campaign"
+CURRENT_MAX = 2.0
+"""m/s: above this the current outruns the vehicle (its top speed is about 2.4 m/s)."""
 
 HELP = """\
 Run N randomised cases per controller profile: each mass, inertia, added-mass and damping
 entry scaled independently (±--model-error), an ocean current of up to --current-max m/s in
-any direction (optionally slowly varying), initial position and heading offsets. Case i of
+any direction (optionally slowly varying), initial position, heading and attitude offsets
+(drawn after the others, so a seed keeps its vehicles, currents and headings). Case i of
 seed S is the same on any machine and with any number of workers (--only i reruns it).
 stdout: a table per profile, or with --json exactly one JSON object {"summary": ..., "files": ...}.
 Exit status 0 when the campaign ran (failing cases are results: see the summary), 1 with
@@ -56,13 +59,15 @@ def add_parser(subparsers) -> None:
     p.add_argument("--strict", action="store_true", help="exit 1 if any case did not converge")
     p.add_argument("--model-error", type=fraction, default=0.3, metavar="E",
                    help="relative model error of each entry (default 0.3: ±30 %%)")
-    p.add_argument("--current-max", type=nonneg_float, default=0.3, metavar="V",
-                   help="largest ocean current, m/s (default 0.3)")
+    p.add_argument("--current-max", type=bounded_float(0.0, CURRENT_MAX, "m/s"), default=0.3, metavar="V",
+                   help=f"largest ocean current, m/s, at most {CURRENT_MAX:g} (default 0.3)")
     p.add_argument("--varying-current", action="store_true", help="slowly varying current (periods 100–300 s)")
     p.add_argument("--position-offset", type=nonneg_float, default=5.0, metavar="M",
                    help="radius of the initial position offset ball, m (default 5)")
-    p.add_argument("--heading-offset", type=nonneg_float, default=10.0, metavar="DEG",
-                   help="largest initial heading offset, deg (default 10)")
+    p.add_argument("--heading-offset", type=bounded_float(0.0, 180.0, "deg"), default=10.0, metavar="DEG",
+                   help="largest initial heading offset, deg, up to 180: any heading (default 10)")
+    p.add_argument("--attitude-offset", type=bounded_float(0.0, 60.0, "deg"), default=0.0, metavar="DEG",
+                   help="initial roll and pitch each uniform in ±DEG, at most 60 (default 0: level)")
     p.add_argument("--duration", type=positive_float, metavar="S", help="simulated seconds (default: the scenario's)")
     p.add_argument("--mission", type=Path, metavar="FILE",
                    help="fly this trajectory mission (config/missions/*.toml, as auv-autopilot --mission) "
@@ -102,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
         load_trajectory_mission(args.mission)                   # likewise for the mission file
     options = CampaignOptions(
         model_error=args.model_error, current_max=args.current_max, varying_current=args.varying_current,
-        position_offset=args.position_offset, heading_offset_deg=args.heading_offset, duration=args.duration,
+        position_offset=args.position_offset, heading_offset_deg=args.heading_offset,
+        attitude_offset_deg=args.attitude_offset, duration=args.duration,
         scenario=str(args.scenario), vehicle=str(args.vehicle), config=str(args.config),
         profile_dir=str(args.profile_dir), mission=None if args.mission is None else str(args.mission))
     indices = [args.only] if args.only is not None else range(args.first, args.first + args.runs)

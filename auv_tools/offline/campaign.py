@@ -13,7 +13,9 @@ What a case draws (defaults in CampaignOptions):
   drawn again from the same generator. The buoyancy keeps its ratio to the weight.
 - ocean current: a direction uniform on the sphere, a magnitude uniform in [0, v_max];
   optionally slowly varying (a sinusoid of period 100–300 s about a base, |v| ≤ v_max).
-- initial offsets: position uniform in a ball of radius r, heading uniform in ±ψ_max.
+- initial offsets: position uniform in a ball of radius r, heading uniform in ±ψ_max, then
+  roll and pitch each uniform in ±attitude_offset_deg (drawn after the others, so a seed
+  draws the same vehicles, currents, positions and headings with or without them).
 The reference is the scenario's, or that of a trajectory mission file (`mission`). The loop
 rates are the autopilot configuration's [rates], the physics rate the simulator's default.
 """
@@ -61,6 +63,7 @@ class CampaignOptions:
     varying_current: bool = False
     position_offset: float = 5.0        # m, radius of the ball around the scenario's ξ(0)
     heading_offset_deg: float = 10.0    # deg, ± around the initial yaw (beyond ~+15° the law may fly tail first)
+    attitude_offset_deg: float = 0.0    # deg, initial roll and pitch each uniform in ± this
     duration: float | None = None       # s, None: the scenario's
     physics_hz: float = DEFAULT_PHYSICS_HZ  # RK4 steps per simulated second, as auv-sim
     scenario: str = str(DEFAULT_SCENARIO)
@@ -137,12 +140,15 @@ def make_case(seed: int, index: int, vehicle: VehicleParams, scenario: Scenario,
         current = Current(v_f)
     offset = options.position_offset * rng.uniform() ** (1.0 / 3.0) * _unit_vector(rng)
     d_yaw = math.radians(rng.uniform(-options.heading_offset_deg, options.heading_offset_deg))
+    d_roll, d_pitch = np.radians(rng.uniform(-options.attitude_offset_deg, options.attitude_offset_deg, size=2))
     roll, pitch, yaw = quat_to_euler(scenario.q0)
-    scen = dataclasses.replace(scenario, xi0=scenario.xi0 + offset, q0=euler_to_quat(roll, pitch, yaw + d_yaw),
+    scen = dataclasses.replace(scenario, xi0=scenario.xi0 + offset,
+                               q0=euler_to_quat(roll + d_roll, pitch + d_pitch, yaw + d_yaw),
                                current=current, name=f"{scenario.name}#{seed}:{index}")
     describe = {"current_x": v_f[0], "current_y": v_f[1], "current_z": v_f[2], "current_speed": speed,
                 "offset_x": offset[0], "offset_y": offset[1], "offset_z": offset[2],
-                "heading_offset_deg": math.degrees(d_yaw)}
+                "heading_offset_deg": math.degrees(d_yaw), "roll_offset_deg": math.degrees(d_roll),
+                "pitch_offset_deg": math.degrees(d_pitch)}
     return Case(seed, index, truth, scen, describe)
 
 
