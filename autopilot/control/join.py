@@ -90,21 +90,22 @@ RAMP_PEAK_SLOPE = 1.875
 
 
 @njit(cache=True)
-def closing_profile(t, D, speed, ramp, v0=0.0):
+def closing_profile(t, D, speed, ramp, v0=0.0, ramp_down=0.0):
     """s(t), ṡ, s̈, s⃛ and the duration: D closed starting at speed v0 ≥ 0, ramped to `speed`,
-    held, and ramped down to zero, each ramp a quintic of `ramp` seconds. A D too short for
-    both ramps lowers the held speed (to D/ramp from rest); shorter still than the ramp down
-    from v0 alone, the ramp down is shortened to 2D/v0."""
+    held, and ramped down to zero, each ramp a quintic of `ramp` seconds (the last one of
+    `ramp_down` if that is longer). A D too short for both ramps lowers the held speed (to
+    D/ramp from rest); shorter still than the ramp down from v0 alone, the ramp down is
+    shortened to 2D/v0."""
     v = speed
-    d1 = 0.5 * ramp * (v0 + v)                 # distance of the first ramp
     r1 = ramp
-    r3 = ramp
-    if D < d1 + 0.5 * ramp * v:
-        v = (D - 0.5 * ramp * v0) / ramp
+    r3 = max(ramp, ramp_down)
+    d1 = 0.5 * r1 * (v0 + v)                   # distance of the first ramp
+    if D < d1 + 0.5 * r3 * v:
+        v = (D - 0.5 * r1 * v0) / (0.5 * (r1 + r3))
         if v < 0.0:                            # no first ramp: from v0 straight down
             v, r1, d1, r3 = v0, 0.0, 0.0, 2.0 * D / v0
         else:
-            d1 = 0.5 * ramp * (v0 + v)
+            d1 = 0.5 * r1 * (v0 + v)
     T_c = (D - d1 - 0.5 * r3 * v) / v if v > 0.0 else 0.0
     T_c = max(T_c, 0.0)
     T_end = r1 + T_c + r3
@@ -134,11 +135,11 @@ def blend_coefficients(W1, W2, W3, tau):
 
 
 @njit(cache=True)
-def join_offset(t, e0, c1, c2, c3, s0_dot, speed, ramp, tau):
+def join_offset(t, e0, c1, c2, c3, s0_dot, speed, ramp, tau, ramp_down=0.0):
     """e(t), ė, ë, e⃛ of the module docstring and whether the join is over at t."""
     D = math.sqrt(e0 @ e0)
     e_hat = e0 / D if D > 1e-9 else np.zeros(3)
-    s, s_d, s_dd, s_ddd, T_end = closing_profile(t, D, speed, ramp, s0_dot if D > 1e-9 else 0.0)
+    s, s_d, s_dd, s_ddd, T_end = closing_profile(t, D, speed, ramp, s0_dot if D > 1e-9 else 0.0, ramp_down)
     e = e_hat * (D - s)
     e_d = -e_hat * s_d
     e_dd = -e_hat * s_dd

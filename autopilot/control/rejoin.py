@@ -11,7 +11,12 @@ law is not handed ξ_r but a virtual reference ξ_v with its derivatives v_v, a_
    O(dt⁴) per tick);
 2. join (autopilot.control.join): ξ_v = ξ_r + e(t), from the turn leg's end (offset e₀,
    velocity, acceleration and jerk all continuous: ξ_v is C³ across the hand-over) closing e
-   to zero at the join's closing speed, bounded below and in climb (turn.closing_speed);
+   to zero at the join's closing speed, bounded below, above and in climb
+   (turn.closing_speed). With a turn leg configured, the closing leg is planned again, C³
+   again, whenever the closing speed those bounds allow has moved by more than REPLAN_STEP
+   (the reference turning towards the vehicle lets it close faster, or away, slower), and its
+   last ramp, which turns the virtual velocity from the closing course onto the reference's,
+   is long enough for that turn to keep within the turn leg's rate bound (final_ramp);
 3. done: ξ_v = ξ_r.
 
 Without a turn leg the join starts from the vehicle's own state (issue 6's join). The state
@@ -25,9 +30,10 @@ import math
 import numpy as np
 from numba import njit
 
-from autopilot.control.join import blend_coefficients, join_offset
+from autopilot.control.join import blend_coefficients, join_offset, ramp_shape
 from autopilot.control.layout import Layout
-from autopilot.control.turn import closing_speed, plan_turn, turn_leg
+from autopilot.control.turn import closing_speed, munk_turn_rate, plan_turn, turn_leg
+from autopilot.geometry import cross
 
 NOT_STARTED, JOINING, DONE = 0.0, 1.0, 2.0
 """JOIN.phase."""
@@ -56,10 +62,39 @@ JOIN = Layout([
     ("c3", 3, "m/s³"),
     ("s0_dot", 1, "m/s"),              # closing speed at its start
     ("speed_c", 1, "m/s"),             # closing speed held
+    ("ramp_down", 1, "s"),             # its last ramp (0: the join's ramp)
 ])
 """The strategy's state, a block of the controller state (controller.STATE)."""
 
 _J = JOIN.indices()
+
+REPLAN_STEP = 0.05
+"""m/s: change of the allowed closing speed that plans the closing leg again."""
+FINAL_RAMP_SAMPLES = 16
+"""Points of the last ramp at which final_ramp checks the rate of turn."""
+
+
+@njit(cache=True)
+def final_ramp(join, model, limits, v_r, e_hat, speed_c):
+    """The closing leg's last ramp: at least `ramp`, and long enough that the virtual velocity
+    v = v_r − ṡ ê, turning from the closing course onto v_r while ṡ ramps down from speed_c,
+    turns no faster than min(turn_rate, ω_Munk(|v|)) (turn.py). Its rate of turn at a point x
+    of the ramp is |s̈| |v_r × ê| / |v|², with |s̈| = speed_c S′(x) / T."""
+    T = join.ramp
+    if join.turn_rate <= 0.0:
+        return 0.0
+    cr = cross(v_r, e_hat)
+    lever = math.sqrt(cr @ cr)
+    for k in range(1, FINAL_RAMP_SAMPLES):
+        x = k / FINAL_RAMP_SAMPLES
+        _, S, dS, _ = ramp_shape(x)
+        v = v_r - speed_c * (1.0 - S) * e_hat
+        vv = v @ v
+        if vv < 1e-12:
+            continue
+        omega = min(join.turn_rate, munk_turn_rate(math.sqrt(vv), model, limits.torque_max, join.turn_share))
+        T = max(T, speed_c * dS * lever / (vv * omega))
+    return T
 
 
 @njit(cache=True)
@@ -78,7 +113,7 @@ def _start_turn(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r):
 
 
 @njit(cache=True)
-def _start_close(Jn, t, e0, c1, c2, c3, s0_dot, speed_c):
+def _start_close(Jn, t, e0, c1, c2, c3, s0_dot, speed_c, ramp_down):
     Jn[_J.leg] = CLOSE_LEG
     Jn[_J.t_close] = t
     Jn[_J.e0] = e0
@@ -87,6 +122,27 @@ def _start_close(Jn, t, e0, c1, c2, c3, s0_dot, speed_c):
     Jn[_J.c3] = c3
     Jn[_J.s0_dot] = s0_dot
     Jn[_J.speed_c] = speed_c
+    Jn[_J.ramp_down] = ramp_down
+
+
+@njit(cache=True)
+def _replan(Jn, join, model, limits, t, e, e_d, e_dd, e_ddd, v_r):
+    """The closing leg planned again from e, ė, ë, e⃛ now (so ξ_v stays C³) when the closing
+    speed allowed along ê = e/|e| has moved by more than REPLAN_STEP and a stretch at the new
+    speed is still ahead (not within the last ramps)."""
+    D = math.sqrt(e @ e)
+    if D < 1e-6:
+        return
+    e_hat = e / D
+    speed_c = closing_speed(v_r, e_hat, join.speed, join.speed_min, join.speed_max, join.climb_max)
+    if abs(speed_c - Jn[_J.speed_c]) <= REPLAN_STEP:
+        return
+    s0_dot = max(-(e_d @ e_hat), 0.0)
+    ramp_down = final_ramp(join, model, limits, v_r, e_hat, speed_c)
+    if D <= 0.5 * join.ramp * (s0_dot + speed_c) + 0.5 * ramp_down * speed_c + speed_c * join.ramp:
+        return
+    c1, c2, c3 = blend_coefficients(e_d + s0_dot * e_hat, e_dd, e_ddd, join.tau)
+    _start_close(Jn, t, e.copy(), c1, c2, c3, s0_dot, speed_c, ramp_down)
 
 
 @njit(cache=True)
@@ -102,7 +158,7 @@ def virtual_reference(join, model, limits, J, xi, R, V, xi_r, v_r, a_r, j_r, dt)
             _start_turn(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r)
         else:                                                   # straight from the vehicle's state
             w0 = R @ V + join.lead * R[:, 0] - v_r
-            _start_close(Jn, 0.0, xi - xi_r, w0, np.zeros(3), np.zeros(3), 0.0, join.speed)
+            _start_close(Jn, 0.0, xi - xi_r, w0, np.zeros(3), np.zeros(3), 0.0, join.speed, 0.0)
     t = Jn[_J.elapsed]
     if Jn[_J.leg] == TURN_LEG:
         psi0, gamma0, d_psi, d_gamma, U0, U_c, omega_t, ramp_t, ramp_u, ramp_b = _turn(Jn)
@@ -121,9 +177,13 @@ def virtual_reference(join, model, limits, J, xi, R, V, xi_r, v_r, a_r, j_r, dt)
         W1 = v - v_r
         s0_dot = max(-(W1 @ e_hat), 0.0)
         c1, c2, c3 = blend_coefficients(W1 + s0_dot * e_hat, a - a_r, j - j_r, join.tau)
-        _start_close(Jn, t, e0, c1, c2, c3, s0_dot, speed_c)
-    e, e_d, e_dd, e_ddd, done = join_offset(t - Jn[_J.t_close], Jn[_J.e0], Jn[_J.c1], Jn[_J.c2], Jn[_J.c3],
-                                            Jn[_J.s0_dot], Jn[_J.speed_c], join.ramp, join.tau)
+        _start_close(Jn, t, e0, c1, c2, c3, s0_dot, speed_c,
+                     final_ramp(join, model, limits, v_r, e_hat, speed_c))
+    t_rel = t - Jn[_J.t_close]
+    e, e_d, e_dd, e_ddd, done = join_offset(t_rel, Jn[_J.e0], Jn[_J.c1], Jn[_J.c2], Jn[_J.c3],
+                                            Jn[_J.s0_dot], Jn[_J.speed_c], join.ramp, join.tau, Jn[_J.ramp_down])
+    if join.turn_rate > 0.0 and t_rel >= join.ramp and not done:
+        _replan(Jn, join, model, limits, t, e, e_d, e_dd, e_ddd, v_r)
     Jn[_J.elapsed] = t + dt
     if done:
         Jn[_J.phase] = DONE

@@ -22,7 +22,9 @@ v = −m̂1 U ω / (k̂_dl2 + k̂_dq2 U), and its Munk moment |m̂12| U |v| (the
 torque loop (14) must cancel) then takes the share s (`turn_share`) of the smaller of the yaw
 and pitch torque limits; its ramps are long enough for the remaining (1 − s) Γ_max to give
 Ĵ ω̇. The speed goes from the vehicle's (at least `lead`) to `turn_speed` during the turn,
-then along the new course to |v_c| (the join's ramp). The climb angle never exceeds
+then, once the turn is over, along the new course to |v_c| (speed_ramp_time: speeding up
+while the vehicle still sideslips out of the turn lets the Munk moment of a heavy vehicle
+beat the yaw torque, and the heading overshoots into a limit cycle at 2 m/s). The climb angle never exceeds
 `climb_max`. The course v_c is planned at the start from the reference sample, predicted
 ahead on a constant turn (a circle or a straight line), and refined three times with the
 time the turn itself takes. Pure functions (numba); the position ξ_v is integrated in the
@@ -43,6 +45,9 @@ PLAN_ITERATIONS = 4
 """Refinements of the planned course (each with the previous plan's duration)."""
 PLAN_SAMPLES = 64
 """Simpson intervals of the predicted turn-leg path (the plan only; the flown path is integrated)."""
+THRUST_SHARE = 0.5
+"""Share of the thrust the control model's drag leaves that a speed ramp may take (the rest
+is the law's, for the model error, the current and the turn's sideslip drag)."""
 SPEED_STEPS = 32
 """Closing speeds tried, from `speed` down, when bounding the virtual speed and climb."""
 
@@ -69,10 +74,11 @@ def turn_ramp_time(omega_t, model, torque_max, share, ramp_min):
 
 @njit(cache=True)
 def speed_ramp_time(U_from, U_to, model, thrust_max, ramp_min):
-    """Ramp of a speed change on a straight course: at least ramp_min, and long enough that the
-    thrust it needs, m̂1 U̇ plus the control model's drag at the speed reached, stays within
-    the limit along the ramp (checked at its quarters, where m̂1 U̇ peaks and the drag grows),
-    so the law's thrust need not saturate. A speed beyond the thrust's reach keeps ramp_min."""
+    """Ramp of a speed change on a straight course: at least ramp_min, and long enough that
+    m̂1 U̇ takes at most THRUST_SHARE of the thrust the control model's drag at the speed
+    reached leaves (checked at the ramp's quarters, where m̂1 U̇ peaks and the drag grows), so
+    the law's thrust need not saturate on a draggier vehicle or against a current. A speed
+    beyond the thrust's reach keeps ramp_min."""
     dU = U_to - U_from
     T = ramp_min
     for x in (0.25, 0.5, 0.75):
@@ -80,7 +86,7 @@ def speed_ramp_time(U_from, U_to, model, thrust_max, ramp_min):
         U = U_from + dU * S
         spare = thrust_max - (model.k_dl1 * U + model.k_dq1 * U * U)
         if spare > 0.0 and dU > 0.0:
-            T = max(T, model.m1 * dU * dS / spare)
+            T = max(T, model.m1 * dU * dS / (THRUST_SHARE * spare))
     return T
 
 
@@ -122,7 +128,7 @@ def turn_durations(d_psi, d_gamma, omega_t, ramp_t, ramp_u, ramp_b):
     A = math.sqrt(d_psi * d_psi + d_gamma * d_gamma)
     T_angle = closing_profile(0.0, A, omega_t, ramp_t)[4] if A > 1e-9 else 0.0
     T_a = max(T_angle, ramp_u)
-    T_b = max(T_a - ramp_t, ramp_u) if A > 1e-9 else ramp_u
+    T_b = max(T_a, ramp_u)
     return A, T_a, T_b, max(T_a, T_b + ramp_b)
 
 

@@ -117,3 +117,13 @@ def test_controller_flies_the_virtual_reference_and_hands_over_to_the_real_one()
     assert s.join_phase == 2 and d["join_offset"] == 0.0
     reset = joined.initial_state()
     assert reset.join_phase == 0                     # a re-arm joins again from where the vehicle is
+
+
+def test_closing_profile_with_a_longer_last_ramp_still_covers_the_distance():
+    for D, ramp_down in ((27.0, 9.0), (3.0, 9.0)):
+        ts = np.linspace(0.0, 80.0, 8001)
+        prof = np.array([closing_profile(t, D, SPEED, RAMP, 0.0, ramp_down)[:3] for t in ts])
+        T_end = closing_profile(0.0, D, SPEED, RAMP, 0.0, ramp_down)[4]
+        assert abs(prof[-1, 0] - D) < 1e-12 and np.all(np.diff(prof[:, 0]) >= -1e-12)
+        last = ts > T_end - ramp_down
+        assert np.abs(prof[last, 2]).max() <= 1.875 * SPEED / ramp_down + 1e-9, "the last ramp is the long one"
