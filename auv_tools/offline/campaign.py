@@ -303,6 +303,28 @@ def summarize(results: list[dict]) -> dict:
     return out
 
 
+HEADING_BINS_DEG = (0.0, 30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
+"""Bins of |initial heading offset| for the time to join (join_time_by_heading)."""
+
+
+def join_time_by_heading(results: list[dict], bins=HEADING_BINS_DEG) -> list[dict]:
+    """Per profile and bin of |heading offset|: cases, converged, and the median / worst time
+    to stay within 0.1 m of the reference (the time to join; None: a case never did)."""
+    rows = []
+    for profile in dict.fromkeys(r["profile"] for r in results):
+        mine = [r for r in results if r["profile"] == profile]
+        for lo, hi in zip(bins[:-1], bins[1:]):
+            inside = [r for r in mine if lo <= abs(r["heading_offset_deg"]) < hi or
+                      (hi == bins[-1] and abs(r["heading_offset_deg"]) == hi)]
+            if not inside:
+                continue
+            st = _stats([r["settle_time_0p1"] for r in inside])
+            rows.append({"profile": profile, "heading_lo_deg": lo, "heading_hi_deg": hi, "cases": len(inside),
+                         "converged": sum(r["converged"] for r in inside), "median_s": st["median"],
+                         "worst_s": st["worst"], "never": st["never"]})
+    return rows
+
+
 def write_csv(results: list[dict], file: Path) -> Path:
     file.parent.mkdir(parents=True, exist_ok=True)
     with open(file, "w", newline="") as fh:
@@ -317,6 +339,36 @@ def worst_cases(results: list[dict], profile: str, n: int = 3) -> list[dict]:
     rows = [r for r in results if r["profile"] == profile]
     key = lambda r: (r["loss_of_control"], not r["converged"], r["max_err_last_50s"] or math.inf)  # noqa: E731
     return sorted(rows, key=key, reverse=True)[:n]
+
+
+def _join_vs_heading(plt, results: list[dict], profiles: list[str], out: Path, options: CampaignOptions) -> list[Path]:
+    """The time to join (stay within 0.1 m) against the initial heading offset, each case a
+    dot, a case that never joined or lost control a cross at the top; and its table by bins."""
+    table = join_time_by_heading(results)
+    files = [write_csv(table, out / "join_vs_heading.csv")] if table else []
+    duration = max((r["settle_time_0p1"] or 0.0) for r in results) or 1.0
+    top = duration * 1.08
+    fig, axes = plt.subplots(1, len(profiles), figsize=(3.6 * len(profiles), 3.0), sharey=True, squeeze=False)
+    for ax, p in zip(axes[0], profiles):
+        mine = [r for r in results if r["profile"] == p]
+        ok = [r for r in mine if r["converged"] and r["settle_time_0p1"] is not None]
+        bad = [r for r in mine if r not in ok]
+        ax.plot([r["heading_offset_deg"] for r in ok], [r["settle_time_0p1"] for r in ok], ".", ms=2.5)
+        if bad:
+            ax.plot([r["heading_offset_deg"] for r in bad], [top] * len(bad), "rx", ms=5,
+                    label=f"{len(bad)} not converged")
+            ax.legend(loc="lower right", fontsize=7)
+        ax.set_title(f"{p} ({len(ok)}/{len(mine)})", fontsize=9)
+        ax.set_xlabel("initial heading offset [deg]")
+        lim = max(options.heading_offset_deg, 1.0)
+        ax.set_xlim(-lim * 1.02, lim * 1.02)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("time to stay within 0.1 m [s]")
+    fig.tight_layout()
+    files.append(out / "join_vs_heading.png")
+    fig.savefig(files[-1], dpi=80)
+    plt.close(fig)
+    return files
 
 
 def write_figures(results: list[dict], out: Path, options: CampaignOptions, n_worst: int = 3) -> list[Path]:
@@ -352,6 +404,7 @@ def write_figures(results: list[dict], out: Path, options: CampaignOptions, n_wo
     files.append(out / "histograms.png")
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)
+    files += _join_vs_heading(plt, results, profiles, out, options)
     for p in profiles:
         worst = worst_cases(results, p, n_worst)
         fig, (ax_xy, ax_err) = plt.subplots(1, 2, figsize=(11, 4.2))

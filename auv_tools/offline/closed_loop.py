@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, Sequence
 
 import numpy as np
 
@@ -140,12 +140,16 @@ class LockstepAutopilot:
 def run_closed_loop(params: ControllerParams | Controller, vehicle: VehicleParams, scenario: Scenario,
                     duration: float | None = None, rates: Rates | None = None,
                     physics_hz: float = DEFAULT_PHYSICS_HZ, reference: Reference | None = None,
-                    name: str | None = None) -> RunRecord:
+                    name: str | None = None,
+                    retargets: Sequence[tuple[float, Reference]] = ()) -> RunRecord:
     """Fly `params` (ControllerParams, or any controller object) on `vehicle` along `scenario`
     for `duration` s (default: the scenario's): the simulated vehicle publishes a state frame
     per inner period, the LockstepAutopilot answers it, the vehicle applies the answer for one
     period. One record row per frame; the run stops early, `diverged`, on the core's
-    controller failsafe (a non-finite command) or a non-finite vehicle state."""
+    controller failsafe (a non-finite command) or a non-finite vehicle state. `retargets`:
+    (t, reference) pairs, a mode change or a new mission mid-flight: from vehicle time t the
+    core flies `reference` from its own t = 0 (ControlCore.retarget, as the supervisor does);
+    the record's error is then measured against it."""
     duration = scenario.duration if duration is None else duration
     rates = rates or default_rates()
     reference = reference or reference_for(scenario)
@@ -165,7 +169,11 @@ def run_closed_loop(params: ControllerParams | Controller, vehicle: VehicleParam
     answer, command, step = autopilot.answer, sim.command, sim.step
     diverged = False
     n = n_ticks
+    pending = sorted(retargets, key=lambda r: r[0])
     for k in range(n_ticks):
+        while pending and k * sim.period_us * 1e-6 >= pending[0][0] - 1e-9:
+            t_new, ref_new = pending.pop(0)
+            core.retarget(ref_new, k * sim.period_us * 1e-6)
         frame, result = answer(sim.state_frame())
         if result is None or core.failsafe is not Failsafe.NONE:
             diverged, n = True, k

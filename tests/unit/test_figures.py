@@ -76,3 +76,23 @@ def test_written_files_are_the_figures(tmp_path):
     image = imread(files[0])
     assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100, "a real image"
     assert write_paper_figures({"empty": record("empty", n=0)}, tmp_path / "none") == [], "no samples, no figures"
+
+
+def test_join_time_by_heading_bins_the_cases_and_counts_those_that_never_joined(tmp_path):
+    from auv_tools.offline.campaign import CampaignOptions, _join_vs_heading, join_time_by_heading
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def row(profile, heading, t, converged=True):
+        return {"profile": profile, "heading_offset_deg": heading, "settle_time_0p1": t, "converged": converged}
+
+    results = [row("tuned", 5.0, 30.0), row("tuned", -25.0, 32.0), row("tuned", 170.0, 50.0),
+               row("tuned", -180.0, 55.0), row("paper", 100.0, None, False), row("paper", -95.0, 60.0)]
+    table = {(r["profile"], r["heading_lo_deg"]): r for r in join_time_by_heading(results)}
+    assert table["tuned", 0.0]["cases"] == 2 and table["tuned", 0.0]["worst_s"] == 32.0
+    assert table["tuned", 150.0]["cases"] == 2 and table["tuned", 150.0]["median_s"] == 55.0, "±180° is in the last bin"
+    assert table["paper", 90.0]["converged"] == 1 and table["paper", 90.0]["never"] == 1
+    assert table["paper", 90.0]["worst_s"] is None, "a case that never joined is the worst"
+    files = _join_vs_heading(plt, results, ["tuned", "paper"], tmp_path, CampaignOptions(heading_offset_deg=180.0))
+    assert [f.name for f in files] == ["join_vs_heading.csv", "join_vs_heading.png"]
