@@ -70,6 +70,10 @@ _J = JOIN.indices()
 
 REPLAN_STEP = 0.05
 """m/s: change of the allowed closing speed that plans the closing leg again."""
+FINAL_TURN_SHARE = 0.5
+"""Share of the turn leg's rate bound the closing leg's last ramp may turn at: the vehicle is
+faster and often pitched there, braking while it turns (6161:114: 0.37 rad/s at 28° of pitch
+overshot the heading by 30° and the track by 0.6 m)."""
 FINAL_RAMP_SAMPLES = 16
 """Points of the last ramp at which final_ramp checks the rate of turn."""
 
@@ -78,7 +82,7 @@ FINAL_RAMP_SAMPLES = 16
 def final_ramp(join, model, limits, v_r, e_hat, speed_c):
     """The closing leg's last ramp: at least `ramp`, and long enough that the virtual velocity
     v = v_r − ṡ ê, turning from the closing course onto v_r while ṡ ramps down from speed_c,
-    turns no faster than min(turn_rate, ω_Munk(|v|)) (turn.py). Its rate of turn at a point x
+    turns no faster than FINAL_TURN_SHARE · min(turn_rate, ω_Munk(|v|)) (turn.py). Its rate of turn at a point x
     of the ramp is |s̈| |v_r × ê| / |v|², with |s̈| = speed_c S′(x) / T."""
     T = join.ramp
     if join.turn_rate <= 0.0:
@@ -92,7 +96,8 @@ def final_ramp(join, model, limits, v_r, e_hat, speed_c):
         vv = v @ v
         if vv < 1e-12:
             continue
-        omega = min(join.turn_rate, munk_turn_rate(math.sqrt(vv), model, limits.torque_max, join.turn_share))
+        omega = FINAL_TURN_SHARE * min(join.turn_rate,
+                                       munk_turn_rate(math.sqrt(vv), model, limits.torque_max, join.turn_share))
         T = max(T, speed_c * dS * lever / (vv * omega))
     return T
 

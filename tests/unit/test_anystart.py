@@ -17,7 +17,8 @@ from autopilot.control.attitude import attitude_guard, roll_pitch
 from autopilot.control.params import AttitudeGuard
 from autopilot.control.reference import CircleReference
 from autopilot.control.join import closing_profile
-from autopilot.control.rejoin import CLOSE_LEG, DONE, JOIN, TURN_LEG, final_ramp, virtual_reference
+from autopilot.control.rejoin import (CLOSE_LEG, DONE, FINAL_TURN_SHARE, JOIN, TURN_LEG, final_ramp,
+                                     virtual_reference)
 from autopilot.control.turn import (closing_speed, heading_and_climb, munk_turn_rate, plan_turn,
                                     turn_leg, wrap_angle)
 from autopilot.geometry import euler_to_rot
@@ -146,7 +147,8 @@ def test_final_ramp_keeps_the_turn_onto_the_reference_within_the_rate_bound():
     a = np.array([-p[2] * e_hat for p in prof])
     U = np.linalg.norm(v, axis=1)
     rate = np.linalg.norm(np.cross(v, a), axis=1) / U ** 2
-    bound = np.array([min(JOIN_P.turn_rate, munk_turn_rate(u, MODEL, LIMITS.torque_max, JOIN_P.turn_share))
+    bound = np.array([FINAL_TURN_SHARE * min(JOIN_P.turn_rate,
+                                             munk_turn_rate(u, MODEL, LIMITS.torque_max, JOIN_P.turn_share))
                       for u in U])
     assert np.all(rate <= bound * 1.02), float((rate / bound).max())
 
