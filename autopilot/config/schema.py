@@ -296,6 +296,9 @@ SECTIONS: tuple[Section, ...] = (
                              "speed", _JOIN.speed_min, POSITIVE, "m/s"),
             num("speed_max", "fastest virtual reference while it closes after a turn leg (below the "
                              "vehicle's top speed)", _JOIN.speed_max, POSITIVE, "m/s"),
+            num("rejoin_distance", "a vehicle this far from the virtual reference (a turn it could not "
+                                   "follow) is joined again from where it is; 0: never", _JOIN.rejoin_distance,
+                NONNEG, "m"),
             required=False),
     section("attitude", "controller", "Attitude protection (autopilot/control/attitude.py): the commanded "
                                       "rates never drive roll or pitch beyond these limits, and bring a "

@@ -46,7 +46,7 @@ DIAG = Layout([
     ("Gamma_cmd", 3, "N·m"),           # before saturation
     ("I", 3, "m"),                     # I_ξ̃ (29)
     ("gamma_err", 1, ""),              # 1 − uᵀRᵀγ (Lemma 2's L1); 0 for "simple"
-    ("join_offset", 1, "m"),           # |ξ_v − ξ_r| of the join manoeuvre (join.py)
+    ("join_offset", 1, "m"),           # |ξ_v − ξ_r| of the start and rejoin strategy (rejoin.py)
 ])
 """Per-tick internals (Diagnostics), one float each in the order of DIAG_FIELDS."""
 DIAG_FIELDS = DIAG.columns
@@ -342,8 +342,9 @@ class TrackingController:
         return ControllerState(x)
 
     def rejoin(self, state: ControllerState) -> ControllerState:
-        """`state` with the join manoeuvre restarted: the next tick joins the (new) reference
-        from where the vehicle is (a mode change hands over a new reference)."""
+        """`state` with the start and rejoin strategy restarted: the next tick plans a turn leg
+        and a join to the (new) reference from where the vehicle is and where it points (a
+        mode change or a new mission hands over a new reference)."""
         x = state.x.copy()
         x[JOIN_STATE] = 0.0
         return ControllerState(x)

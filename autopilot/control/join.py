@@ -56,6 +56,7 @@ class JoinParams(NamedTuple):
     climb_max: float = math.radians(CLIMB_MAX_DEG)  # rad, largest climb or dive angle of the virtual path
     speed_min: float = 0.5   # m/s, slowest virtual reference (a vehicle ahead of the reference waits)
     speed_max: float = 2.0   # m/s, fastest virtual reference while it closes (after a turn leg)
+    rejoin_distance: float = 0.0  # m, a vehicle this far behind ξ_v is joined again from where it is; 0: never
 
 
 _P = Layout.of(JoinParams).indices()
@@ -67,7 +68,8 @@ def read_join(B):
     return JoinParams(enabled=B[_P.enabled] != 0.0, speed=B[_P.speed], ramp=B[_P.ramp], tau=B[_P.tau],
                       lead=B[_P.lead], turn_rate=B[_P.turn_rate], turn_speed=B[_P.turn_speed],
                       turn_share=B[_P.turn_share], turn_ramp=B[_P.turn_ramp], climb_max=B[_P.climb_max],
-                      speed_min=B[_P.speed_min], speed_max=B[_P.speed_max])
+                      speed_min=B[_P.speed_min], speed_max=B[_P.speed_max],
+                      rejoin_distance=B[_P.rejoin_distance])
 
 
 TAU_SPAN = 25.0

@@ -30,9 +30,9 @@ import math
 import numpy as np
 from numba import njit
 
-from autopilot.control.join import blend_coefficients, join_offset, ramp_shape
+from autopilot.control.join import blend_coefficients, closing_profile, join_offset, ramp_shape
 from autopilot.control.layout import Layout
-from autopilot.control.turn import closing_speed, munk_turn_rate, plan_turn, turn_leg
+from autopilot.control.turn import closing_speed, munk_turn_rate, plan_turn, predict_reference, turn_leg
 from autopilot.geometry import cross
 
 NOT_STARTED, JOINING, DONE = 0.0, 1.0, 2.0
@@ -63,11 +63,14 @@ JOIN = Layout([
     ("s0_dot", 1, "m/s"),              # closing speed at its start
     ("speed_c", 1, "m/s"),             # closing speed held
     ("ramp_down", 1, "s"),             # its last ramp (0: the join's ramp)
+    ("restarts", 1),                   # times joined again from the vehicle (rejoin_distance)
 ])
 """The strategy's state, a block of the controller state (controller.STATE)."""
 
 _J = JOIN.indices()
 
+REJOIN_MIN_TIME = 5.0
+"""s: a leg runs at least this long before a vehicle far from ξ_v is joined again."""
 REPLAN_STEP = 0.05
 """m/s: change of the allowed closing speed that plans the closing leg again."""
 FINAL_TURN_SHARE = 0.5
@@ -79,26 +82,39 @@ FINAL_RAMP_SAMPLES = 16
 
 
 @njit(cache=True)
-def final_ramp(join, model, limits, v_r, e_hat, speed_c):
+def final_ramp(join, model, limits, xi_r, v_r, a_r, e_hat, D, s0_dot, speed_c):
     """The closing leg's last ramp: at least `ramp`, and long enough that the virtual velocity
     v = v_r − ṡ ê, turning from the closing course onto v_r while ṡ ramps down from speed_c,
-    turns no faster than FINAL_TURN_SHARE · min(turn_rate, ω_Munk(|v|)) (turn.py). Its rate of turn at a point x
-    of the ramp is |s̈| |v_r × ê| / |v|², with |s̈| = speed_c S′(x) / T."""
-    T = join.ramp
+    turns no faster than FINAL_TURN_SHARE · min(turn_rate, ω_Munk(|v|)) (turn.py). Along the
+    ramp v̇ = v̇_r + speed_c S′(x)/T ê, so its rate of turn |v × v̇|/|v|² is at most
+    (|v × v̇_r| + speed_c S′ |v × ê| / T) / |v|². v_r and v̇_r are those of the reference
+    predicted to the ramp (turn.predict_reference: a circle keeps turning), not those of now,
+    which is when the closing leg is planned, 20–30 s before it ends."""
     if join.turn_rate <= 0.0:
         return 0.0
-    cr = cross(v_r, e_hat)
-    lever = math.sqrt(cr @ cr)
-    for k in range(1, FINAL_RAMP_SAMPLES):
-        x = k / FINAL_RAMP_SAMPLES
-        _, S, dS, _ = ramp_shape(x)
-        v = v_r - speed_c * (1.0 - S) * e_hat
-        vv = v @ v
-        if vv < 1e-12:
-            continue
-        omega = FINAL_TURN_SHARE * min(join.turn_rate,
-                                       munk_turn_rate(math.sqrt(vv), model, limits.torque_max, join.turn_share))
-        T = max(T, speed_c * dS * lever / (vv * omega))
+    vv_r = v_r @ v_r
+    w = cross(v_r, a_r) / vv_r if vv_r > 1e-12 else np.zeros(3)
+    T = join.ramp
+    for _ in range(3):                                            # the ramp moves the ramp's start
+        T_end = closing_profile(0.0, D, speed_c, join.ramp, s0_dot, T)[4]
+        t_last = max(T_end - T, 0.0)
+        T_need = join.ramp
+        for k in range(1, FINAL_RAMP_SAMPLES):
+            x = k / FINAL_RAMP_SAMPLES
+            _, S, dS, _ = ramp_shape(x)
+            v_ref = predict_reference(t_last + x * T, xi_r, v_r, a_r)[1]
+            v = v_ref - speed_c * (1.0 - S) * e_hat
+            vv = v @ v
+            if vv < 1e-12:
+                continue
+            omega = FINAL_TURN_SHARE * min(join.turn_rate,
+                                           munk_turn_rate(math.sqrt(vv), model, limits.torque_max, join.turn_share))
+            c_ref = cross(v, cross(w, v_ref))
+            c_e = cross(v, e_hat)
+            spare = omega * vv - math.sqrt(c_ref @ c_ref)
+            if spare > 1e-9:
+                T_need = max(T_need, speed_c * dS * math.sqrt(c_e @ c_e) / spare)
+        T = max(T, T_need)
     return T
 
 
@@ -131,7 +147,7 @@ def _start_close(Jn, t, e0, c1, c2, c3, s0_dot, speed_c, ramp_down):
 
 
 @njit(cache=True)
-def _replan(Jn, join, model, limits, t, e, e_d, e_dd, e_ddd, v_r):
+def _replan(Jn, join, model, limits, t, e, e_d, e_dd, e_ddd, xi_r, v_r, a_r):
     """The closing leg planned again from e, ė, ë, e⃛ now (so ξ_v stays C³) when the closing
     speed allowed along ê = e/|e| has moved by more than REPLAN_STEP and a stretch at the new
     speed is still ahead (not within the last ramps)."""
@@ -143,7 +159,7 @@ def _replan(Jn, join, model, limits, t, e, e_d, e_dd, e_ddd, v_r):
     if abs(speed_c - Jn[_J.speed_c]) <= REPLAN_STEP:
         return
     s0_dot = max(-(e_d @ e_hat), 0.0)
-    ramp_down = final_ramp(join, model, limits, v_r, e_hat, speed_c)
+    ramp_down = final_ramp(join, model, limits, xi_r, v_r, a_r, e_hat, D, s0_dot, speed_c)
     if D <= 0.5 * join.ramp * (s0_dot + speed_c) + 0.5 * ramp_down * speed_c + speed_c * join.ramp:
         return
     c1, c2, c3 = blend_coefficients(e_d + s0_dot * e_hat, e_dd, e_ddd, join.tau)
@@ -151,19 +167,20 @@ def _replan(Jn, join, model, limits, t, e, e_d, e_dd, e_ddd, v_r):
 
 
 @njit(cache=True)
-def virtual_reference(join, model, limits, J, xi, R, V, xi_r, v_r, a_r, j_r, dt):
-    """ξ_v, v_v, a_v, j_v for this tick, the next JOIN block and |ξ_v − ξ_r|."""
-    if not join.enabled or J[_J.phase] == DONE:
-        return xi_r, v_r, a_r, j_r, J, 0.0                      # the caller copies J into the next state
-    Jn = J.copy()
-    if J[_J.phase] == NOT_STARTED:                              # engage
-        Jn[_J.phase] = JOINING
-        Jn[_J.elapsed] = 0.0
-        if join.turn_rate > 0.0:
-            _start_turn(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r)
-        else:                                                   # straight from the vehicle's state
-            w0 = R @ V + join.lead * R[:, 0] - v_r
-            _start_close(Jn, 0.0, xi - xi_r, w0, np.zeros(3), np.zeros(3), 0.0, join.speed, 0.0)
+def _engage(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r):
+    """Start the strategy from this vehicle state: a turn leg, or the join straight away."""
+    Jn[_J.phase] = JOINING
+    Jn[_J.elapsed] = 0.0
+    if join.turn_rate > 0.0:
+        _start_turn(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r)
+    else:                                                       # straight from the vehicle's state
+        w0 = R @ V + join.lead * R[:, 0] - v_r
+        _start_close(Jn, 0.0, xi - xi_r, w0, np.zeros(3), np.zeros(3), 0.0, join.speed, 0.0)
+
+
+@njit(cache=True)
+def _advance(Jn, join, model, limits, xi_r, v_r, a_r, j_r, dt):
+    """ξ_v, v_v, a_v, j_v at Jn's elapsed time, |ξ_v − ξ_r|; Jn moved on by dt."""
     t = Jn[_J.elapsed]
     if Jn[_J.leg] == TURN_LEG:
         psi0, gamma0, d_psi, d_gamma, U0, U_c, omega_t, ramp_t, ramp_u, ramp_b = _turn(Jn)
@@ -174,7 +191,7 @@ def virtual_reference(join, model, limits, J, xi, R, V, xi_r, v_r, a_r, j_r, dt)
             Jn[_J.xi_v] = xi_v + v * dt + a * (0.5 * dt * dt) + j * (dt * dt * dt / 6.0)
             Jn[_J.elapsed] = t + dt
             e = xi_v - xi_r
-            return xi_v, v, a, j, Jn, math.sqrt(e @ e)
+            return xi_v, v, a, j, math.sqrt(e @ e)
         e0 = xi_v - xi_r                                        # hand over at this tick
         D = math.sqrt(e0 @ e0)
         e_hat = e0 / D if D > 1e-9 else np.zeros(3)
@@ -183,13 +200,36 @@ def virtual_reference(join, model, limits, J, xi, R, V, xi_r, v_r, a_r, j_r, dt)
         s0_dot = max(-(W1 @ e_hat), 0.0)
         c1, c2, c3 = blend_coefficients(W1 + s0_dot * e_hat, a - a_r, j - j_r, join.tau)
         _start_close(Jn, t, e0, c1, c2, c3, s0_dot, speed_c,
-                     final_ramp(join, model, limits, v_r, e_hat, speed_c))
+                     final_ramp(join, model, limits, xi_r, v_r, a_r, e_hat, D, s0_dot, speed_c))
     t_rel = t - Jn[_J.t_close]
     e, e_d, e_dd, e_ddd, done = join_offset(t_rel, Jn[_J.e0], Jn[_J.c1], Jn[_J.c2], Jn[_J.c3],
                                             Jn[_J.s0_dot], Jn[_J.speed_c], join.ramp, join.tau, Jn[_J.ramp_down])
     if join.turn_rate > 0.0 and t_rel >= join.ramp and not done:
-        _replan(Jn, join, model, limits, t, e, e_d, e_dd, e_ddd, v_r)
+        _replan(Jn, join, model, limits, t, e, e_d, e_dd, e_ddd, xi_r, v_r, a_r)
     Jn[_J.elapsed] = t + dt
     if done:
         Jn[_J.phase] = DONE
-    return xi_r + e, v_r + e_d, a_r + e_dd, j_r + e_ddd, Jn, math.sqrt(e @ e)
+    return xi_r + e, v_r + e_d, a_r + e_dd, j_r + e_ddd, math.sqrt(e @ e)
+
+
+@njit(cache=True)
+def virtual_reference(join, model, limits, J, xi, R, V, xi_r, v_r, a_r, j_r, dt):
+    """ξ_v, v_v, a_v, j_v for this tick, the next JOIN block and |ξ_v − ξ_r|. A vehicle that
+    has fallen more than `rejoin_distance` behind ξ_v (a turn it could not follow: a strong
+    current, a heavy Munk moment) is joined again from where it is and where it points, at
+    most once per REJOIN_MIN_TIME."""
+    if not join.enabled or J[_J.phase] == DONE:
+        return xi_r, v_r, a_r, j_r, J, 0.0                      # the caller copies J into the next state
+    Jn = J.copy()
+    if J[_J.phase] == NOT_STARTED:                              # engage
+        _engage(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r)
+    restart = Jn.copy()
+    xi_v, v_v, a_v, j_v, off = _advance(Jn, join, model, limits, xi_r, v_r, a_r, j_r, dt)
+    if join.rejoin_distance > 0.0 and Jn[_J.phase] == JOINING and restart[_J.elapsed] >= REJOIN_MIN_TIME:
+        d = xi - xi_v
+        if d @ d > join.rejoin_distance * join.rejoin_distance:
+            Jn = restart
+            _engage(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r)
+            Jn[_J.restarts] += 1.0
+            xi_v, v_v, a_v, j_v, off = _advance(Jn, join, model, limits, xi_r, v_r, a_r, j_r, dt)
+    return xi_v, v_v, a_v, j_v, Jn, off

@@ -97,7 +97,9 @@ class ControlCore:
         """Fly `reference` from vehicle time `time_origin` on (None: no reference, zero output).
         The controller state is kept: a mode's reference starts where the vehicle is, so the
         integrators and u ∈ S² carry on instead of restarting from their initial values; a
-        controller with a join manoeuvre joins the new reference from the vehicle's state."""
+        controller with a start and rejoin strategy (`rejoin`) turns and joins the new
+        reference from the vehicle's state, however it points (docs/controller.md, "From any
+        start")."""
         self.reference = reference
         self.time_origin = self._fixed_origin = time_origin
         rejoin = getattr(self.controller, "rejoin", None)

@@ -17,8 +17,8 @@ from autopilot.control.attitude import attitude_guard, roll_pitch
 from autopilot.control.params import AttitudeGuard
 from autopilot.control.reference import CircleReference
 from autopilot.control.join import closing_profile
-from autopilot.control.rejoin import (CLOSE_LEG, DONE, FINAL_TURN_SHARE, JOIN, TURN_LEG, final_ramp,
-                                     virtual_reference)
+from autopilot.control.rejoin import (CLOSE_LEG, DONE, FINAL_TURN_SHARE, JOIN, REJOIN_MIN_TIME, TURN_LEG,
+                                     final_ramp, virtual_reference)
 from autopilot.control.turn import (closing_speed, heading_and_climb, munk_turn_rate, plan_turn,
                                     turn_leg, wrap_angle)
 from autopilot.geometry import euler_to_rot
@@ -107,9 +107,10 @@ def _fly_virtual(xi, R, V, join=JOIN_P, dt=0.01, t_max=150.0):
 @pytest.mark.parametrize("speed", [JOIN_P.speed, 2.0])
 def test_virtual_reference_turns_then_joins_and_is_smooth_across_the_hand_overs(speed):
     """Facing away: turn leg, closing leg, planned again as the reference turns (with a high
-    `speed` the closing speed is the speed_max bound's, which moves), then the reference."""
+    `speed` the closing speed is the speed_max bound's, which moves), then the reference. The
+    vehicle stays where it is here, so the restart of a vehicle left behind is off."""
     xi, R, V = _facing_away()
-    join = JOIN_P._replace(speed=speed)
+    join = JOIN_P._replace(speed=speed, rejoin_distance=0.0)
     rows = _fly_virtual(xi, R, V, join)
     legs = np.array([r[5] for r in rows])
     assert legs[0] == TURN_LEG and legs[-1] == CLOSE_LEG and rows[-1][6] == DONE
@@ -135,11 +136,43 @@ def test_virtual_reference_turns_then_joins_and_is_smooth_across_the_hand_overs(
         assert plans > 1, "the closing leg was planned again"
 
 
+def test_a_vehicle_left_behind_is_joined_again_from_where_it_is():
+    """With rejoin_distance > 0 a vehicle more than that far from ξ_v (here: one that does not
+    move at all) is joined again from its own state, at most once per REJOIN_MIN_TIME; the
+    restarted ξ_v starts at the vehicle."""
+    xi, R, V = _facing_away()
+    assert JOIN_P.rejoin_distance > 0.0, "tuned restarts"
+    rows = _fly_virtual(xi, R, V, JOIN_P, t_max=30.0)
+    J = np.zeros(JOIN.size)
+    restarts, last = [], 0.0
+    for k in range(3000):
+        t = k * 0.01
+        s = REF.sample(t)
+        xv, _, _, _, J, _ = virtual_reference(JOIN_P, MODEL, LIMITS, J, xi, R, V, s.xi, s.v, s.a, s.j, 0.01)
+        if J[J_I.restarts] > len(restarts):
+            restarts.append(t)
+            assert np.allclose(xv, xi), "joined again from where the vehicle is"
+            assert t - last >= REJOIN_MIN_TIME - 1e-9
+            last = t
+    assert len(restarts) >= 2
+    far = [r for r in rows if np.linalg.norm(r[1] - xi) > JOIN_P.rejoin_distance + 0.5]
+    assert far, "without the vehicle moving ξ_v leaves it"
+    off = JOIN_P._replace(rejoin_distance=0.0)
+    J = np.zeros(JOIN.size)
+    for k in range(3000):
+        s = REF.sample(k * 0.01)
+        J = virtual_reference(off, MODEL, LIMITS, J, xi, R, V, s.xi, s.v, s.a, s.j, 0.01)[4]
+    assert J[J_I.restarts] == 0.0, "0: never"
+
+
 def test_final_ramp_keeps_the_turn_onto_the_reference_within_the_rate_bound():
-    v_r = np.array([1.0, 0.0, 0.0])
+    """On a straight reference the last ramp's turn, v = v_r − ṡ ê with ṡ ramping down, stays
+    within FINAL_TURN_SHARE of the turn bound; on the circle the ramp is planned for the
+    reference where it will be then, and is longer when the circle turns the same way."""
+    v_r, a_r, xi_r = np.array([1.0, 0.0, 0.0]), np.zeros(3), np.zeros(3)
     e_hat = np.array([-0.3, 0.95, 0.0]) / np.linalg.norm([-0.3, 0.95])   # behind and to the side
     speed_c = 1.2
-    T = final_ramp(JOIN_P, MODEL, LIMITS, v_r, e_hat, speed_c)
+    T = final_ramp(JOIN_P, MODEL, LIMITS, xi_r, v_r, a_r, e_hat, 20.0, speed_c, speed_c)
     assert T >= JOIN_P.ramp
     xs = np.linspace(0.0, 1.0, 2001)
     prof = [closing_profile(x * T, speed_c * T / 2, speed_c, 1e-9, speed_c, T) for x in xs]
@@ -151,6 +184,9 @@ def test_final_ramp_keeps_the_turn_onto_the_reference_within_the_rate_bound():
                                              munk_turn_rate(u, MODEL, LIMITS.torque_max, JOIN_P.turn_share))
                       for u in U])
     assert np.all(rate <= bound * 1.02), float((rate / bound).max())
+    s = REF.sample(0.0)
+    on_circle = final_ramp(JOIN_P, MODEL, LIMITS, s.xi, s.v, s.a, e_hat, 30.0, speed_c, speed_c)
+    assert on_circle != pytest.approx(T), "the circle's turn by the time of the ramp counts"
 
 
 # -- attitude protection ------------------------------------------------------------------
