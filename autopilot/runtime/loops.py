@@ -70,7 +70,7 @@ class ControlLoops:
         row[_R.torque] = r.command.torque
         row[_R.flags] = r.command.flags
         row[_R.active] = float(self.core.active)
-        row[_R.failsafe] = FAILSAFE_CODES[self.core.failsafe.value]
+        row[_R.failsafe] = FAILSAFE_CODES[self.supervisor.failsafe_name]
         stats = self.scheduler.stats()[1]
         # work is wall time on either clock: in lockstep the vehicle clock stands still meanwhile
         row[_R.work_us] = (time.perf_counter() - self._work_start) * 1e6 if self._work_start is not None else 0.0
@@ -78,6 +78,6 @@ class ControlLoops:
         row[_R.overruns] = stats.overruns
         row[_R.missed] = stats.missed
         c = self.link.state_input.counters
-        row[_R.frames] = (c.lost, c.duplicate, c.out_of_order, c.invalid)
+        row[_R.frames] = (c.lost, c.duplicate, c.out_of_order, c.invalid, c.future, self.link.stats.get("malformed", 0))
         row[_R.diag] = r.diag.values if r.diag is not None else np.nan
         self.log.commit()

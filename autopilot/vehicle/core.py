@@ -34,12 +34,14 @@ class Failsafe(enum.Enum):
 
 @dataclass(frozen=True)
 class TickResult:
-    """One control tick: what was sent and why, for the log and telemetry."""
+    """One control tick: the state it answered, what was sent and why, for the log and
+    telemetry (one telemetry cycle reads one tick: state, reference and command agree)."""
 
     frame: ActuatorFrame
     command: ActuatorCommand          # N, N·m (applied, saturated)
     reference: ReferenceSample | None
     diag: Diagnostics | None
+    state: StateFrame | None = None   # the state frame this tick answered
 
 
 class ControlCore:
@@ -59,6 +61,7 @@ class ControlCore:
         self._ref: ReferenceSample | None = None
         self._held: ActuatorCommand | None = None     # single-rate controllers: step()'s command
         self.last_result: TickResult | None = None
+        self.reference_epoch = 0     # counts the references flown: +1 at each retarget and reset
 
     @property
     def multirate(self) -> bool:
@@ -80,6 +83,7 @@ class ControlCore:
         self._setpoint = None
         self._held = None
         self._diag = None
+        self.reference_epoch += 1    # the mission clock restarts: the reference jumps
         if self.failsafe is Failsafe.CONTROLLER:
             self.failsafe = Failsafe.NONE
 
@@ -102,6 +106,7 @@ class ControlCore:
         start")."""
         self.reference = reference
         self.time_origin = self._fixed_origin = time_origin
+        self.reference_epoch += 1
         rejoin = getattr(self.controller, "rejoin", None)
         if rejoin is not None:
             self.state = rejoin(self.state)
@@ -156,7 +161,7 @@ class ControlCore:
         if not self.multirate:
             if not self.active or self._held is None:
                 return self.zero(frame)
-            result = TickResult(self._frame(frame, self._held), self._held, self._ref, self._diag)
+            result = TickResult(self._frame(frame, self._held), self._held, self._ref, self._diag, frame)
             self.last_result = result
             return result
         if not self.active or self._setpoint is None:
@@ -167,7 +172,7 @@ class ControlCore:
         except FloatingPointError:
             self.failsafe = Failsafe.CONTROLLER
             return self.zero(frame)
-        result = TickResult(self._frame(frame, command), command, self._ref, self._diag)
+        result = TickResult(self._frame(frame, command), command, self._ref, self._diag, frame)
         self.last_result = result
         return result
 
@@ -183,6 +188,6 @@ class ControlCore:
     def zero(self, frame: StateFrame) -> TickResult:
         """Zero thrust and torque: the vehicle is neutrally buoyant and bottom-heavy, it rights itself."""
         command = ActuatorCommand(0.0, np.zeros(3), np.zeros(4, dtype=np.int8))
-        result = TickResult(self._frame(frame, command), command, None, None)
+        result = TickResult(self._frame(frame, command), command, None, None, frame)
         self.last_result = result
         return result

@@ -23,6 +23,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+from autopilot.links.gcs.signing import now_timestamp  # noqa: E402
 from autopilot.mission.items import Mission, MissionItem, f32  # noqa: E402
 
 DEFAULT_URL = "udpin:127.0.0.1:14550"
@@ -149,6 +150,9 @@ class Telemetry:
                                if att is not None else None)
         tgt = self.latest.get("POSITION_TARGET_LOCAL_NED")
         out["reference_ned"] = [tgt.x, tgt.y, tgt.z] if tgt is not None else None
+        nav = self.latest.get("NAV_CONTROLLER_OUTPUT")
+        out["cross_track_m"] = nav.xtrack_error if nav is not None else None
+        out["depth_error_m"] = nav.alt_error if nav is not None else None
         out["named"] = dict(self.named)
         act = self.actuators()
         out["actuators"] = act
@@ -168,7 +172,9 @@ class GcsClient:
 
     def __init__(self, url: str = DEFAULT_URL, *, target_system: int = 1,
                  target_component: int = mavlink2.MAV_COMP_ID_AUTOPILOT1, timeout: float = 5.0,
-                 source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID):
+                 source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
+                 signing_key: bytes | None = None):
+        """`signing_key`: sign what we send and take only signed frames (MAVLink 2 signing)."""
         self.url, self.timeout = url, timeout
         self.target_system, self.target_component = target_system, target_component
         try:
@@ -183,6 +189,8 @@ class GcsClient:
         self.conn.mav = mavlink2.MAVLink(self.conn, srcSystem=source_system, srcComponent=source_component)
         self.conn.mav.robust_parsing = True
         self.mav = self.conn.mav
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True, initial_timestamp=now_timestamp())
         self.telemetry = Telemetry()
         self._last_own_heartbeat = 0.0
         self._confirmation = 0
@@ -201,15 +209,14 @@ class GcsClient:
 
     # -- receiving -----------------------------------------------------------------------
     def _heartbeat_tick(self) -> None:
+        """Our HEARTBEAT at 1 Hz from the first wait on, as QGroundControl and MAVProxy send theirs:
+        toward an autopilot that listens (udpin) it is what tells the vehicle where we are. (On a
+        udpin connection of ours, pymavlink sends nothing until the vehicle has spoken.)"""
         now = time.monotonic()
-        if now - self._last_own_heartbeat >= 1.0 and self._can_send():
+        if now - self._last_own_heartbeat >= 1.0:
             self._last_own_heartbeat = now
             self.mav.heartbeat_send(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
                                     mavlink2.MAV_STATE_ACTIVE)
-
-    def _can_send(self) -> bool:
-        """A udpin connection knows where to send only once the vehicle has sent something."""
-        return getattr(self.conn, "last_address", True) is not None
 
     def _from_vehicle(self, msg) -> bool:
         return (msg.get_srcSystem() == self.target_system and msg.get_srcComponent() == self.target_component)

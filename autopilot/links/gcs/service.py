@@ -29,6 +29,7 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 from autopilot.config import AutopilotConfig  # noqa: E402
 from autopilot.links.gcs import telemetry  # noqa: E402
 from autopilot.links.gcs.link import GcsLink  # noqa: E402
+from autopilot.links.gcs.signing import is_disable_key  # noqa: E402
 from autopilot.links.gcs.params import BY_NAME, PARAMS, ParamTable, save_overrides  # noqa: E402
 from autopilot.links.gcs.telemetry import STREAM_BY_ID, STREAM_IDS, Snapshot  # noqa: E402
 from autopilot.mission.progress import ProgressEvent, ProgressKind  # noqa: E402
@@ -42,6 +43,7 @@ FTP_HEADER = struct.Struct("<HBBBBBBI")   # seq, session, opcode, size, req_opco
 FTP_OPEN_OPCODES = {M.MAV_FTP_OPCODE_OPENFILERO, M.MAV_FTP_OPCODE_OPENFILEWO, M.MAV_FTP_OPCODE_LISTDIRECTORY,
                     M.MAV_FTP_OPCODE_CREATEFILE, M.MAV_FTP_OPCODE_CALCFILECRC, M.MAV_FTP_OPCODE_BURSTREADFILE}
 HEARTBEAT_PERIOD = 1.0     # s wall
+INT32_MAX = 2 ** 31 - 1    # MESSAGE_INTERVAL.interval_us is an int32 (about 36 minutes)
 
 
 _POS_IGNORE = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE | M.POSITION_TARGET_TYPEMASK_Z_IGNORE
@@ -88,7 +90,8 @@ class GcsService:
     def __init__(self, links: list[GcsLink], config: AutopilotConfig, params: ParamTable,
                  control: VehicleControl, snapshot: Callable[[], Snapshot],
                  on_params: Callable[[AutopilotConfig], None], *, sysid: int, compid: int,
-                 params_path: Path | None, mission: MissionPort | None = None):
+                 params_path: Path | None, mission: MissionPort | None = None,
+                 on_signing: Callable[[bytes | None, int], str | None] | None = None):
         self.links = links
         self.config = config
         self.params = params
@@ -98,11 +101,17 @@ class GcsService:
         self.sysid, self.compid = sysid, compid
         self.params_path = params_path
         self.mission = mission
-        self._mission_link: GcsLink | None = None
+        self._mission_links: dict[tuple[int, int], GcsLink] = {}   # the link each station's mission traffic came on
+        self.on_signing = on_signing
+        self._boot: float | None = None
         self._next_heartbeat = 0.0
         self._last_gcs_heartbeat: float | None = None
         self._gcs_lost = False
         self.counters = {"commands": 0, "params_set": 0, "params_rejected": 0}
+        #: the boot report (runtime/boot.py): sent to a link at its first GCS HEARTBEAT and on
+        #: each PARAM_REQUEST_LIST (where ArduPilot re-sends its banner), so a late GCS sees it
+        self.greeting: tuple[Event, ...] = ()
+        self._greeted: set[int] = set()
 
     # -- outgoing -----------------------------------------------------------------------------
     def broadcast(self, msgs) -> None:
@@ -139,9 +148,10 @@ class GcsService:
             return
         if kind in MISSION_MESSAGES:
             if self.mission is not None:
-                replies = self.mission.handle(msg, now, (msg.get_srcSystem(), msg.get_srcComponent()))
+                peer = (msg.get_srcSystem(), msg.get_srcComponent())
+                replies = self.mission.handle(msg, now, peer)
                 if replies:
-                    self._mission_link = link
+                    self._mission_links[peer] = link
                     self._send_all(link, replies)
             return
         if not self._for_us(msg):
@@ -151,6 +161,7 @@ class GcsService:
         elif kind == "SET_MODE":
             self._on_set_mode_message(link, msg)
         elif kind == "PARAM_REQUEST_LIST":
+            self.greet(link)
             self._send_all(link, [self._param_value(i) for i in range(len(PARAMS))])
         elif kind == "PARAM_REQUEST_READ":
             self._on_param_read(link, msg)
@@ -161,6 +172,8 @@ class GcsService:
                 link.send(M.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
         elif kind == "FILE_TRANSFER_PROTOCOL":
             link.send(self._ftp_nak(msg))
+        elif kind == "SETUP_SIGNING":
+            self._on_setup_signing(link, msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             request = self._guided_request(msg)
             outcome = self.control.handle(request) if not isinstance(request, str) else Outcome.refused(request)
@@ -173,7 +186,15 @@ class GcsService:
             link.send(m)
 
     # -- heartbeat and GCS loss ------------------------------------------------------------------
+    def greet(self, link: GcsLink) -> None:
+        """The boot report as STATUSTEXT on `link`."""
+        self._greeted.add(id(link))
+        for event in self.greeting:
+            self._send_all(link, statustext_messages(int(event.severity), event.text))
+
     def _on_gcs_heartbeat(self, link: GcsLink, now: float) -> None:
+        if id(link) not in self._greeted:
+            self.greet(link)
         link.last_gcs_heartbeat = now
         self._last_gcs_heartbeat = now
         if self._gcs_lost:
@@ -188,42 +209,51 @@ class GcsService:
             self.control.gcs_lost(f"no GCS heartbeat for {now - last:.1f} s")
 
     # -- periodic work ----------------------------------------------------------------------------
-    def poll(self, now: float) -> None:
-        """Heartbeat, due telemetry, GCS loss and the mission protocol's re-requests at `now`."""
+    def poll(self, now: float, vehicle_time: float | None = None) -> None:
+        """Heartbeat, GCS loss and the mission protocol's re-requests at wall time `now`; the
+        telemetry due at `vehicle_time` (s of the vehicle's clock, that of the latest control
+        tick; None before the first state: time since start). A stream at rate f is due on the
+        grid k/f of vehicle time, so streams of equal rate fall in the same cycle: one snapshot,
+        one stamp. A link gets at most `gcs.max_cycle_hz` cycles per wall second: a due stream
+        waits for the next cycle (faster than that, whole cycles are skipped, never split)."""
+        if self._boot is None:
+            self._boot = now
         self._check_gcs(now)
         snap: Snapshot | None = None
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + HEARTBEAT_PERIOD
             snap = self.snapshot()
             self.broadcast([telemetry.heartbeat(snap)])
+        t = vehicle_time if vehicle_time is not None else now - self._boot
+        cycle_period = 1.0 / self.config.gcs.max_cycle_hz
         for link in self.links:
-            for stream in STREAM_IDS:
-                interval = self._interval(link, stream)
-                if interval is None:
-                    continue
-                due = link.next_due.get(stream)
-                if due is None:
-                    link.next_due[stream] = now + interval
-                    continue
-                if now < due:
-                    continue
-                link.next_due[stream] = max(due + interval, now)   # no burst after a stall
-                snap = snap or self.snapshot()
+            schedule = link.schedule
+            schedule.advance(t, wall_clock=vehicle_time is None)
+            if now < schedule.next_cycle:
+                continue
+            due = [stream for stream in STREAM_IDS
+                   if (interval := self._interval(link, stream)) is not None and schedule.due(stream, interval, t)]
+            if not due:
+                continue
+            schedule.next_cycle = now + cycle_period
+            snap = snap or self.snapshot()
+            for stream in due:
                 self._send_all(link, telemetry.build(stream, snap, self.config.geodetic))
         if self.mission is not None:
             out = self.mission.poll(now)
-            if out:
-                target = self._mission_link
-                if target is None:
-                    self.broadcast(out)
+            if out:        # re-requests and cancellations: to the uploading station, on its link
+                targets = {self._mission_links.get((m.target_system, m.target_component))
+                           for m in out if hasattr(m, "target_system")}
+                if len(targets) == 1 and None not in targets:
+                    self._send_all(targets.pop(), out)
                 else:
-                    self._send_all(target, out)
+                    self.broadcast(out)
 
     def _interval(self, link: GcsLink, stream: str) -> float | None:
         """Seconds between messages of `stream` on `link`, None when off."""
         msg_id = STREAM_IDS[stream]
-        if msg_id in link.intervals:
-            value = link.intervals[msg_id]
+        if msg_id in link.schedule.intervals:
+            value = link.schedule.intervals[msg_id]
             return None if value <= 0 else value
         rate = self.config.gcs.rates.get(stream, 0.0)
         return 1.0 / rate if rate > 0 else None
@@ -314,15 +344,15 @@ class GcsService:
 
     def _set_interval(self, link: GcsLink, msg_id: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL on this link: −1 off, 0 the configured rate, > 0 µs."""
-        if msg_id not in STREAM_BY_ID or not math.isfinite(interval_us) or interval_us < -1:
-            return M.MAV_RESULT_DENIED      # not a stream of ours, or a nonsense interval
+        if msg_id not in STREAM_BY_ID or not math.isfinite(interval_us) or not -1 <= interval_us <= INT32_MAX:
+            return M.MAV_RESULT_DENIED      # not a stream of ours, or an interval MESSAGE_INTERVAL cannot report
         if interval_us == 0:
-            link.intervals.pop(msg_id, None)
+            link.schedule.intervals.pop(msg_id, None)
         elif interval_us < 0:
-            link.intervals[msg_id] = -1.0
+            link.schedule.intervals[msg_id] = -1.0
         else:
-            link.intervals[msg_id] = max(interval_us * 1e-6, 0.02)    # at most 50 Hz toward a GCS
-        link.next_due.pop(STREAM_BY_ID[msg_id], None)
+            link.schedule.intervals[msg_id] = max(interval_us * 1e-6, 0.02)    # at most 50 Hz toward a GCS
+        link.schedule.next_due.pop(STREAM_BY_ID[msg_id], None)
         return M.MAV_RESULT_ACCEPTED
 
     # -- parameters -------------------------------------------------------------------------------
@@ -357,15 +387,40 @@ class GcsService:
         self.counters["params_set"] += 1
         self.config = result.config
         self.on_params(result.config)
-        self.broadcast([self._param_value(self.params.index(name))])
-        if self.params_path is not None:
+        if self.params_path is not None:     # saved before the echo: an echoed value survives a crash
             try:
                 save_overrides(self.params_path, self.params.overrides())
             except OSError as exc:
                 self.statustext(f"WARNING parameters not saved to {self.params_path}: {exc.strerror}",
                                 Severity.WARNING)
+        self.broadcast([self._param_value(self.params.index(name))])
         if result.reason:
             self.statustext(f"WARNING {result.reason}", Severity.WARNING)
+
+    # -- signing ------------------------------------------------------------------------------------
+    def _on_setup_signing(self, link: GcsLink, msg) -> None:
+        """A new signing key for every link (an all-zero key and timestamp: signing off), only
+        from a link that signs — so the request was signed with the key in force — or one marked
+        trusted, and never while armed (ArduPilot's rule). MAVLink has no ACK for it: the answer
+        is a STATUSTEXT."""
+        if not (link.signing or link.trusted):
+            self.statustext(f"SETUP_SIGNING refused on {link.url}: only over a signed link or one given "
+                            "with --gcs-trusted", Severity.WARNING)
+            return
+        if self.control.armed:
+            self.statustext("SETUP_SIGNING refused: disarm first", Severity.WARNING)
+            return
+        if self.on_signing is None:
+            self.statustext("SETUP_SIGNING refused: signing is not available here", Severity.WARNING)
+            return
+        key, timestamp = bytes(msg.secret_key), int(msg.initial_timestamp)
+        error = self.on_signing(None if is_disable_key(key, timestamp) else key, timestamp)
+        if error:
+            self.statustext(f"SETUP_SIGNING failed: {error}", Severity.WARNING)
+        elif is_disable_key(key, timestamp):
+            self.statustext("Signing off: unsigned messages are accepted", Severity.WARNING)
+        else:
+            self.statustext("Signing key set: unsigned messages are refused", Severity.NOTICE)
 
     # -- FTP ---------------------------------------------------------------------------------------
     def _ftp_nak(self, msg):
@@ -401,8 +456,10 @@ def _set_mode_request(base_mode: int, custom: float) -> SetMode | str:
 def _vehicle_request(cmd: int, p: tuple) -> Request | str | None:
     """The operator request a COMMAND_LONG/COMMAND_INT carries (a sentence when it cannot be
     one; None when the command is not about flying)."""
-    if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-        return Arm() if p[0] >= 0.5 else Disarm()
+    if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:     # param1 exactly 1 or 0: a garbled value must not disarm
+        if p[0] == 1.0 or p[0] == 0.0:
+            return Arm() if p[0] == 1.0 else Disarm()
+        return f"Arm/disarm refused: param1 {p[0]:g} must be 1 (arm) or 0 (disarm)"
     if cmd == M.MAV_CMD_DO_SET_MODE:
         return _set_mode_request(int(p[0]) if math.isfinite(p[0]) else 0, p[1])
     if cmd == M.MAV_CMD_MISSION_START:
