@@ -69,6 +69,10 @@ JOIN = Layout([
 
 _J = JOIN.indices()
 
+NEAR_DISTANCE = 2.0
+"""m: a vehicle this close to the reference, pointing along it (NEAR_ANGLE), is joined without a turn leg."""
+NEAR_ANGLE = math.radians(30.0)
+"""rad: largest angle between the vehicle's axis and the reference's velocity for that."""
 REJOIN_MIN_TIME = 5.0
 """s: a leg runs at least this long before a vehicle far from ξ_v is joined again."""
 REPLAN_STEP = 0.05
@@ -167,14 +171,32 @@ def _replan(Jn, join, model, limits, t, e, e_d, e_dd, e_ddd, xi_r, v_r, a_r):
 
 
 @njit(cache=True)
+def on_track(xi, R, xi_r, v_r):
+    """The vehicle is within NEAR_DISTANCE of the reference and points within NEAR_ANGLE of its
+    course: it needs no turn. (The turn leg's plan closes along ê = e/|e|, which is no
+    direction at all for an offset of centimetres: a vehicle started on its track turned 86°
+    off it and left it by 10 m.)"""
+    e = xi - xi_r
+    if e @ e >= NEAR_DISTANCE * NEAR_DISTANCE:
+        return False
+    u = math.sqrt(v_r @ v_r)
+    along = R[0, 0] * v_r[0] + R[1, 0] * v_r[1] + R[2, 0] * v_r[2]
+    return u > 1e-9 and along / u >= math.cos(NEAR_ANGLE)
+
+
+@njit(cache=True)
 def _engage(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r):
-    """Start the strategy from this vehicle state: a turn leg, or the join straight away."""
+    """Start the strategy from this vehicle state: a turn leg, or, with no turn leg configured
+    or a vehicle already on its track, the join straight away."""
     Jn[_J.phase] = JOINING
     Jn[_J.elapsed] = 0.0
-    if join.turn_rate > 0.0:
-        _start_turn(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r)
-    else:                                                       # straight from the vehicle's state
+    if join.turn_rate <= 0.0:                                   # straight from the vehicle's state
         w0 = R @ V + join.lead * R[:, 0] - v_r
+        _start_close(Jn, 0.0, xi - xi_r, w0, np.zeros(3), np.zeros(3), 0.0, join.speed, 0.0)
+    elif not on_track(xi, R, xi_r, v_r):
+        _start_turn(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r)
+    else:                                                       # from its own velocity, at least `lead`
+        w0 = R @ V + max(join.lead - V[0], 0.0) * R[:, 0] - v_r
         _start_close(Jn, 0.0, xi - xi_r, w0, np.zeros(3), np.zeros(3), 0.0, join.speed, 0.0)
 
 

@@ -18,7 +18,7 @@ from autopilot.control.params import AttitudeGuard
 from autopilot.control.reference import CircleReference
 from autopilot.control.join import closing_profile
 from autopilot.control.rejoin import (CLOSE_LEG, DONE, FINAL_TURN_SHARE, JOIN, REJOIN_MIN_TIME, TURN_LEG,
-                                     final_ramp, virtual_reference)
+                                     final_ramp, on_track, virtual_reference)
 from autopilot.control.turn import (closing_speed, heading_and_climb, munk_turn_rate, plan_turn,
                                     turn_leg, wrap_angle)
 from autopilot.geometry import euler_to_rot
@@ -134,6 +134,32 @@ def test_virtual_reference_turns_then_joins_and_is_smooth_across_the_hand_overs(
     plans = len({r[9] for r in rows if r[5] == CLOSE_LEG})
     if speed > JOIN_P.speed:
         assert plans > 1, "the closing leg was planned again"
+
+
+def test_a_vehicle_started_on_its_track_is_joined_without_a_turn_and_stays_on_it():
+    """On the reference, along it, at its speed (a knockdown or a current step on a tracking
+    vehicle; tests/model/test_failsafe_scenarios.py): no turn leg, and a vehicle that follows
+    ξ_v exactly never leaves the reference."""
+    ref = CircleReference(radius=20.0, speed=1.0, origin=(0.0, 0.0, 10.0))
+    xi, R, V = np.array([0.0, 0.0, 10.0]), np.eye(3), np.array([1.0, 0.0, 0.0])
+    s = ref.sample(0.0)
+    assert on_track(xi, R, s.xi, s.v)
+    assert not on_track(xi, euler_to_rot(0.0, 0.0, math.radians(40.0)), s.xi, s.v), "pointing 40° off"
+    assert not on_track(xi + np.array([0.0, 2.5, 0.0]), R, s.xi, s.v), "2.5 m off"
+    J = np.zeros(JOIN.size)
+    worst = 0.0
+    for k in range(2000):
+        s = ref.sample(k * 0.01)
+        xv, vv, _, _, J, off = virtual_reference(JOIN_P, MODEL, LIMITS, J, xi, R, V, s.xi, s.v, s.a, s.j, 0.01)
+        assert J[J_I.leg] == CLOSE_LEG
+        worst = max(worst, off)
+        xi = xv.copy()                                            # the vehicle follows ξ_v exactly
+        U = np.linalg.norm(vv)
+        x1 = vv / U
+        y1 = np.cross([0.0, 0.0, 1.0], x1)
+        y1 /= np.linalg.norm(y1)
+        R, V = np.column_stack([x1, y1, np.cross(x1, y1)]), np.array([U, 0.0, 0.0])
+    assert worst < 1e-3, f"left the track by {worst:.3f} m"
 
 
 def test_a_vehicle_left_behind_is_joined_again_from_where_it_is():
