@@ -13,7 +13,9 @@ What a case draws (defaults in CampaignOptions):
   drawn again from the same generator. The buoyancy keeps its ratio to the weight.
 - ocean current: a direction uniform on the sphere, a magnitude uniform in [0, v_max];
   optionally slowly varying (a sinusoid of period 100–300 s about a base, |v| ≤ v_max).
-- initial offsets: position uniform in a ball of radius r, heading uniform in ±ψ_max.
+- initial offsets: position uniform in a ball of radius r, heading uniform in ±ψ_max, then
+  roll and pitch each uniform in ±attitude_offset_deg (drawn after the others, so a seed
+  draws the same vehicles, currents, positions and headings with or without them).
 The reference is the scenario's, or that of a trajectory mission file (`mission`). The loop
 rates are the autopilot configuration's [rates], the physics rate the simulator's default.
 """
@@ -61,6 +63,7 @@ class CampaignOptions:
     varying_current: bool = False
     position_offset: float = 5.0        # m, radius of the ball around the scenario's ξ(0)
     heading_offset_deg: float = 10.0    # deg, ± around the initial yaw (beyond ~+15° the law may fly tail first)
+    attitude_offset_deg: float = 0.0    # deg, initial roll and pitch each uniform in ± this
     duration: float | None = None       # s, None: the scenario's
     physics_hz: float = DEFAULT_PHYSICS_HZ  # RK4 steps per simulated second, as auv-sim
     scenario: str = str(DEFAULT_SCENARIO)
@@ -140,12 +143,15 @@ def make_case(seed: int, index: int, vehicle: VehicleParams, scenario: Scenario,
         current = Current(v_f)
     offset = options.position_offset * rng.uniform() ** (1.0 / 3.0) * _unit_vector(rng)
     d_yaw = math.radians(rng.uniform(-options.heading_offset_deg, options.heading_offset_deg))
+    d_roll, d_pitch = np.radians(rng.uniform(-options.attitude_offset_deg, options.attitude_offset_deg, size=2))
     roll, pitch, yaw = quat_to_euler(scenario.q0)
-    scen = dataclasses.replace(scenario, xi0=scenario.xi0 + offset, q0=euler_to_quat(roll, pitch, yaw + d_yaw),
+    scen = dataclasses.replace(scenario, xi0=scenario.xi0 + offset,
+                               q0=euler_to_quat(roll + d_roll, pitch + d_pitch, yaw + d_yaw),
                                current=current, name=f"{scenario.name}#{seed}:{index}")
     describe = {"current_x": v_f[0], "current_y": v_f[1], "current_z": v_f[2], "current_speed": speed,
                 "offset_x": offset[0], "offset_y": offset[1], "offset_z": offset[2],
-                "heading_offset_deg": math.degrees(d_yaw)}
+                "heading_offset_deg": math.degrees(d_yaw), "roll_offset_deg": math.degrees(d_roll),
+                "pitch_offset_deg": math.degrees(d_pitch)}
     return Case(seed, index, truth, scen, describe)
 
 
@@ -300,6 +306,28 @@ def summarize(results: list[dict]) -> dict:
     return out
 
 
+HEADING_BINS_DEG = (0.0, 30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
+"""Bins of |initial heading offset| for the time to join (join_time_by_heading)."""
+
+
+def join_time_by_heading(results: list[dict], bins=HEADING_BINS_DEG) -> list[dict]:
+    """Per profile and bin of |heading offset|: cases, converged, and the median / worst time
+    to stay within 0.1 m of the reference (the time to join; None: a case never did)."""
+    rows = []
+    for profile in dict.fromkeys(r["profile"] for r in results):
+        mine = [r for r in results if r["profile"] == profile]
+        for lo, hi in zip(bins[:-1], bins[1:]):
+            inside = [r for r in mine if lo <= abs(r["heading_offset_deg"]) < hi or
+                      (hi == bins[-1] and abs(r["heading_offset_deg"]) == hi)]
+            if not inside:
+                continue
+            st = _stats([r["settle_time_0p1"] for r in inside])
+            rows.append({"profile": profile, "heading_lo_deg": lo, "heading_hi_deg": hi, "cases": len(inside),
+                         "converged": sum(r["converged"] for r in inside), "median_s": st["median"],
+                         "worst_s": st["worst"], "never": st["never"]})
+    return rows
+
+
 def write_csv(results: list[dict], file: Path) -> Path:
     file.parent.mkdir(parents=True, exist_ok=True)
     with open(file, "w", newline="") as fh:
@@ -314,6 +342,36 @@ def worst_cases(results: list[dict], profile: str, n: int = 3) -> list[dict]:
     rows = [r for r in results if r["profile"] == profile]
     key = lambda r: (r["loss_of_control"], not r["converged"], r["max_err_last_50s"] or math.inf)  # noqa: E731
     return sorted(rows, key=key, reverse=True)[:n]
+
+
+def _join_vs_heading(plt, results: list[dict], profiles: list[str], out: Path, options: CampaignOptions) -> list[Path]:
+    """The time to join (stay within 0.1 m) against the initial heading offset, each case a
+    dot, a case that never joined or lost control a cross at the top; and its table by bins."""
+    table = join_time_by_heading(results)
+    files = [write_csv(table, out / "join_vs_heading.csv")] if table else []
+    duration = max((r["settle_time_0p1"] or 0.0) for r in results) or 1.0
+    top = duration * 1.08
+    fig, axes = plt.subplots(1, len(profiles), figsize=(3.6 * len(profiles), 3.0), sharey=True, squeeze=False)
+    for ax, p in zip(axes[0], profiles):
+        mine = [r for r in results if r["profile"] == p]
+        ok = [r for r in mine if r["converged"] and r["settle_time_0p1"] is not None]
+        bad = [r for r in mine if r not in ok]
+        ax.plot([r["heading_offset_deg"] for r in ok], [r["settle_time_0p1"] for r in ok], ".", ms=2.5)
+        if bad:
+            ax.plot([r["heading_offset_deg"] for r in bad], [top] * len(bad), "rx", ms=5,
+                    label=f"{len(bad)} not converged")
+            ax.legend(loc="lower right", fontsize=7)
+        ax.set_title(f"{p} ({len(ok)}/{len(mine)})", fontsize=9)
+        ax.set_xlabel("initial heading offset [deg]")
+        lim = max(options.heading_offset_deg, 1.0)
+        ax.set_xlim(-lim * 1.02, lim * 1.02)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("time to stay within 0.1 m [s]")
+    fig.tight_layout()
+    files.append(out / "join_vs_heading.png")
+    fig.savefig(files[-1], dpi=80)
+    plt.close(fig)
+    return files
 
 
 def write_figures(results: list[dict], out: Path, options: CampaignOptions, n_worst: int = 3) -> list[Path]:
@@ -349,6 +407,7 @@ def write_figures(results: list[dict], out: Path, options: CampaignOptions, n_wo
     files.append(out / "histograms.png")
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)
+    files += _join_vs_heading(plt, results, profiles, out, options)
     for p in profiles:
         worst = worst_cases(results, p, n_worst)
         fig, (ax_xy, ax_err) = plt.subplots(1, 2, figsize=(11, 4.2))
