@@ -88,7 +88,8 @@ def fly(tmp: Path, loss: float, delay_ms: float, duration: float, seed: int, veh
     t = cols["t"]
     err = np.sqrt((cols["x"] - cols["x_r"]) ** 2 + (cols["y"] - cols["y_r"]) ** 2 + (cols["z"] - cols["z_r"]) ** 2)
     return {"loss": loss, "delay_ms": delay_ms, "ticks": int(t.size), "t_end": float(t[-1]), "t": t, "err": err,
-            "failsafe_ticks": int(np.count_nonzero(cols["failsafe"])), "sim": sim_tail}
+            "failsafe_ticks": int(np.count_nonzero(cols["failsafe"])), "failsafes": failsafes(cols["failsafe"]),
+            "sim": sim_tail}
 
 
 def fly_waypoints(tmp: Path, loss: float, delay_ms: float, seed: int) -> dict:
@@ -133,7 +134,8 @@ def summarise(run: dict, window: float) -> dict:
     last = t >= t[-1] - window
     return {"loss": run["loss"], "delay_ms": run["delay_ms"], "settle_s": ts,
             "rms_mm": 1e3 * float(np.sqrt(np.mean(err[last] ** 2))), "max_mm": 1e3 * float(np.max(err[last])),
-            "failsafe_ticks": run["failsafe_ticks"], "ticks": run["ticks"], "t_end": run["t_end"]}
+            "failsafe_ticks": run["failsafe_ticks"], "failsafes": run["failsafes"], "ticks": run["ticks"],
+            "t_end": run["t_end"]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -171,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
                 verdict = "failsafe" if row["failsafe_ticks"] else ("settled" if np.isfinite(row["settle_s"]) else "not settled")
                 print(f"loss {loss:4.2f}  delay {delay:5.0f} ms  {verdict:11s}  settle {row['settle_s']:6.2f} s  "
                       f"residual rms {row['rms_mm']:8.2f} mm  max {row['max_mm']:8.2f} mm  "
-                      f"failsafe ticks {row['failsafe_ticks']}", flush=True)
+                      f"failsafes {row['failsafes']}", flush=True)
     print(f"load average 1 min: {load0:.2f} at start, {os.getloadavg()[0]:.2f} at end; {os.cpu_count()} CPUs")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
