@@ -8,7 +8,7 @@ import logging
 import sys
 from pathlib import Path
 
-from autopilot.config import DEFAULT_AUTOPILOT, PROFILES, ConfigError, load_autopilot_config
+from autopilot.config import PROFILES, ConfigError, load_autopilot_config
 from autopilot.config.profiles import PROFILE_PARAM, profiles_for
 from autopilot.config.state_dir import legacy_files, start_report, state_files
 from autopilot.links.factory import KINDS
@@ -19,6 +19,7 @@ from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_saved_para
 from autopilot.mission.trajectory_file import load_trajectory_mission
 from autopilot.runtime.app import AppOptions, AutopilotApp
 from autopilot.runtime.boot import RunMarker, StateDirectoryInUse, boot_report
+from autopilot.vehicle_file import DEFAULT_VEHICLE_NAME, read_vehicle_file
 
 
 log = logging.getLogger("auv.autopilot")
@@ -40,7 +41,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "(user/password, TLS); see docs/zenoh-link.md, \"Authentication\"")
     ap.add_argument("--lockstep", action="store_true",
                     help="tick once per state frame on the vehicle's clock (with auv-sim run --lockstep)")
-    ap.add_argument("--config", type=Path, default=DEFAULT_AUTOPILOT, help="autopilot TOML (default config/autopilot.toml)")
+    ap.add_argument("--vehicle", default=DEFAULT_VEHICLE_NAME, metavar="NAME|FILE",
+                    help="the vehicle flown: a name of config/vehicles/ (paper, remus100) or a vehicle file; "
+                         "its [vehicle] table names the autopilot configuration and the profiles "
+                         f"(default {DEFAULT_VEHICLE_NAME})")
+    ap.add_argument("--config", type=Path, default=None,
+                    help="autopilot TOML (default: the vehicle's; config/autopilot.toml for paper)")
     ap.add_argument("--profile", choices=PROFILES, metavar="NAME",
                     help=f"controller profile to fly ({', '.join(PROFILES)}; default: a CTL_PROFILE saved in "
                          "the state directory, else [controller] profile of --config)")
@@ -91,7 +97,12 @@ def main(argv=None) -> int:
         print("auv-autopilot: --duration must be positive", file=sys.stderr)
         return 2
     sysid = args.sysid if args.sysid is not None else args.vehicle_id
-    files = state_files(sysid, args.state_dir, args.params, args.mission_store)
+    try:
+        vehicle = read_vehicle_file(args.vehicle)
+    except ConfigError as exc:
+        print(f"auv-autopilot: configuration error: {exc}", file=sys.stderr)
+        return 2
+    files = state_files(sysid, args.state_dir, args.params, args.mission_store, vehicle=vehicle.name)
     if files.uses_directory:
         try:
             files.directory.mkdir(parents=True, exist_ok=True)
@@ -108,8 +119,10 @@ def main(argv=None) -> int:
         print(f"auv-autopilot: cannot create the run marker {files.marker}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     try:
-        base = load_autopilot_config(args.config)
-        profiles = profiles_for(args.config)   # every profile read and checked now, never on the event loop
+        config_file = args.config or vehicle.autopilot
+        base = load_autopilot_config(config_file)
+        # every profile read and checked now, never on the event loop
+        profiles = profiles_for(config_file, vehicle.profiles)
         saved = load_saved_parameters(files.params)    # a damaged file: its previous copy, else defaults
         overrides = dict(saved.value or {})
         if args.profile is not None:     # the command line wins over a saved CTL_PROFILE
@@ -118,11 +131,14 @@ def main(argv=None) -> int:
         params = ParamTable(base)
         applied, rejected = params.apply_saved(overrides, str(saved.source or files.params))
         config = params.config
+        if config.actuators is not None and config.actuators.problems:   # saved SERVOn_* values
+            raise ConfigError(f"{saved.source or files.params}: the output channel map with the saved "
+                              f"parameters {config.actuators.problems[0]}")
         mission = load_trajectory_mission(args.mission) if args.mission else None
     except ConfigError as exc:
         print(f"auv-autopilot: configuration error: {exc}", file=sys.stderr)
         return marker.stopped(2)
-    for line in start_report(files, applied, legacy_files(args.config)):
+    for line in start_report(files, applied, legacy_files(config_file)):
         log.warning(line) if line.startswith("WARNING") else log.info(line)
     try:
         signing, timestamp_problem = signing_setup(args, files)

@@ -186,6 +186,8 @@ class Supervisor:
         if not stale and depth_max > 0 and self.view.frame.xi[2] > depth_max:
             problems.append(f"{self.view.frame.xi[2]:.2f} m deep, beyond {PARAM['failsafe.depth_max'].mavlink} "
                             f"{depth_max:g} m")
+        if self.config.actuators is not None:     # a finned vehicle's output channel map (SERVOn_*)
+            problems += [f"output channel map: {p}" for p in self.config.actuators.problems]
         decision = self.modes.arm(problems)
         if not decision.accepted:
             return Outcome.refused(f"Arm refused: {decision.reason}")

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 from autopilot.argtypes import positive_float, speed_factor
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 
-COMMANDS = {"demo": "fly the paper scenario with auv-sim and auv-autopilot as two processes"}
+COMMANDS = {"demo": "fly a vehicle's scenario with auv-sim and auv-autopilot as two processes"}
 
 if TYPE_CHECKING:
     from autopilot.mission.items import Mission
@@ -26,8 +26,10 @@ DEFAULT_OUT = Path("out") / "demo"
 STALL_S = 30.0          # s wall without the vehicle's time advancing: the flight is stuck
 
 HELP = """\
-Start `auv-sim run` and `auv-autopilot` on free loopback ports, fly the paper's circle (the
-scenario's initial error, ocean current and actuator limits), show live progress (time, |ξ̃|,
+Start `auv-sim run` and `auv-autopilot` on free loopback ports for the vehicle of --vehicle
+(paper, the default, or remus100: everything else follows from it), fly its mission (the
+paper's circle; REMUS's 50 m circle at 1.5 m/s) from its scenario (the initial error, ocean
+current and actuator limits), show live progress (time, |ξ̃|,
 T, Γ, loop rate, failsafe) from the autopilot's status lines, stop both at the end or on
 Ctrl-C, then write into --out: run.auvlog (the autopilot's tick log, docs/logs.md), the
 figures of `auv paper`, metrics.json, and each process's output (sim.log, autopilot.log).
@@ -41,7 +43,7 @@ Exit status 0 success, 1 a process failed or the flight was interrupted, 2 bad a
 
 
 def add_parser(subparsers) -> None:
-    from auv_tools.sitl_pair import DEFAULT_MISSION
+    from auv_tools.commands._run import add_vehicle_option
 
     p = subparsers.add_parser("demo", help=COMMANDS["demo"],
                               description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -51,16 +53,18 @@ def add_parser(subparsers) -> None:
     pace.add_argument("--realtime", action="store_true", help="no lockstep: both processes on the wall clock")
     pace.add_argument("--speed", type=speed_factor, default=1.0, metavar="F|max",
                       help="lockstep speed: simulated s per wall s, or max (default 1)")
-    p.add_argument("--duration", type=positive_float, default=200.0, metavar="S",
-                   help="simulated seconds to fly (default 200, the paper's)")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                   help="simulated seconds to fly (default: the scenario's; 200 s for the paper, 400 s for remus100)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                    help=f"directory for the log, figures and metrics (default {DEFAULT_OUT})")
+    add_vehicle_option(p)
     p.add_argument("--scenario", type=Path, metavar="FILE",
-                   help="simulator scenario TOML (default config/scenarios/paper.toml)")
-    p.add_argument("--vehicle", type=Path, metavar="FILE", help="simulated vehicle TOML (default config/vehicle.toml)")
-    p.add_argument("--config", type=Path, metavar="FILE", help="autopilot TOML (default config/autopilot.toml)")
-    p.add_argument("--mission", type=Path, default=DEFAULT_MISSION, metavar="FILE",
-                   help="trajectory mission TOML (default config/missions/paper_circle.toml)")
+                   help="simulator scenario TOML (default: the vehicle's, config/scenarios/paper.toml for paper)")
+    p.add_argument("--config", type=Path, metavar="FILE",
+                   help="autopilot TOML (default: the vehicle's, config/autopilot.toml for paper)")
+    p.add_argument("--mission", type=Path, default=None, metavar="FILE",
+                   help="trajectory mission TOML (default: the vehicle's, config/missions/paper_circle.toml "
+                        "for paper)")
     p.add_argument("--plan", type=Path, metavar="FILE",
                    help="instead of --mission: a mission file (.plan, .waypoints or .toml, docs/missions-cli.md) "
                         "that the demo uploads, arms, sets AUTO and starts over the autopilot's GCS link, "
@@ -178,9 +182,24 @@ def run(args: argparse.Namespace) -> int:
 
     from auv_tools.commands.paper import metrics_table
     from auv_tools.commands.plot import plot_log
-    from auv_tools.sitl_pair import ChildFailed, Flight, FlightSpec
+    from autopilot.config_io import ConfigError
+    from autopilot.vehicle_file import read_vehicle_file
+    from auv_tools.sitl_pair import DEFAULT_MISSION, ChildFailed, Flight, FlightSpec
 
     err = Console(stderr=True)
+    try:
+        vehicle = read_vehicle_file(args.vehicle)
+    except ConfigError as exc:
+        err.print(f"auv demo: {exc}", highlight=False, markup=False)
+        return EXIT_USAGE
+    mission = args.mission or vehicle.mission or DEFAULT_MISSION
+    if args.duration is None:
+        from simulator.scenario import load_scenario
+        try:
+            args.duration = load_scenario(args.scenario or vehicle.scenario).duration
+        except ConfigError as exc:
+            err.print(f"auv demo: {exc}", highlight=False, markup=False)
+            return EXIT_USAGE
     out: Path = args.out
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -204,7 +223,7 @@ def run(args: argparse.Namespace) -> int:
         gcs_port = free_port("mavlink")
     spec = FlightSpec(transport=args.transport, lockstep=not args.realtime,
                       speed=None if args.realtime else args.speed, duration=args.duration,
-                      log=log_path, mission=args.mission, scenario=args.scenario, vehicle=args.vehicle,
+                      log=log_path, mission=mission, scenario=args.scenario, vehicle=vehicle.file,
                       config=args.config, status_interval=0.5, state_dir=state_dir)
     if args.realtime:
         spec.speed = 1.0
@@ -213,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
         spec.autopilot_args += ["--gcs", f"udpout:127.0.0.1:{gcs_port}"]
     pace = "real time" if args.realtime else ("lockstep, speed max" if args.speed is None
                                                else f"lockstep, speed x{args.speed:g}")
-    title = f"auv demo: {args.transport}, {pace}, {args.duration:g} s"
+    title = f"auv demo: {vehicle.name}, {args.transport}, {pace}, {args.duration:g} s"
 
     # SIGTERM stops the demo like Ctrl-C does: children are stopped and what was flown is written.
     previous_term = signal.signal(signal.SIGTERM, _interrupt)

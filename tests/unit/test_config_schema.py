@@ -59,7 +59,8 @@ def test_mavlink_parameters_are_todays_contract_in_todays_order():
                      "DRV_TAU", "LIM_THRUST", "LIM_TORQUE_X", "LIM_TORQUE_Y", "LIM_TORQUE_Z", "FS_STALE_TMO",
                      "FS_LINK_TMO", "FS_GCS_TMO", "FS_GCS_ACT", "MIS_END_ACT", "CTL_PROFILE", "FS_DEPTH_MAX",
                      "FS_DEPTH_MIN", "FS_DEPTH_MRG", "FS_DEPTH_ACT", "FS_RANGE_MAX", "FS_RANGE_ACT", "FS_ROLL_MAX",
-                     "FS_XI_GROW", "FS_XI_TRACK", "FS_XI_DWELL", "FS_LOC_ACT"]
+                     "FS_XI_GROW", "FS_XI_TRACK", "FS_XI_DWELL", "FS_LOC_ACT"] + [
+                     f"SERVO{n}_{what}" for n in range(1, 9) for what in ("FUNCTION", "REVERSED", "TRIM", "MIN", "MAX")]
     keys = {p.name: (p.key, p.index) for p in PARAMS}
     assert keys["CTL_KP1"] == ("gains.k_p1", None) and keys["CTL_KXI_Z"] == ("gains.K_xi", 2)
     assert keys["DRV_TAU"] == ("derivatives.filter_tau", None) and keys["FS_GCS_TMO"] == ("gcs.heartbeat_timeout", None)

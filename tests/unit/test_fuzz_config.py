@@ -143,7 +143,7 @@ def mutations(draw, base: dict, declared: list[tuple[str, ...]]):
 
 def check_error(exc: ConfigError, file: Path, text: str, known: set[str], changes) -> None:
     """The error names the file, a key or table we know (declared, or one changed), and the
-    line of that key when it has one."""
+    line of that key when it has one (of a missing key: the line of its table's header)."""
     msg = str(exc)
     m = re.match(rf"^{re.escape(str(file))}(?::(\d+))?: (?:missing key )?(\S+)(?: |$)", msg)
     assert m, f"the error does not start with the file and a key: {msg}"
@@ -153,7 +153,9 @@ def check_error(exc: ConfigError, file: Path, text: str, known: set[str], change
         f"the error names {named!r}, neither a declared key nor one changed: {msg}"
     if line is not None:
         table, _, key = named.strip("[]").rpartition(".")
-        found = _key_line(text, table, key) if not named.startswith("[") else _key_line(text, named.strip("[]"), "")
+        missing = msg.startswith(f"{file}:{line}: missing key ")
+        found = (_key_line(text, table, "") if missing else _key_line(text, table, key)) if not named.startswith("[") \
+            else _key_line(text, named.strip("[]"), "")
         assert found == int(line), f"the error gives line {line}, {named} is on line {found}: {msg}"
 
 

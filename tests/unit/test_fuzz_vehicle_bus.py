@@ -232,12 +232,13 @@ hil_fields = st.fixed_dictionaries({
 @guarded
 def test_fuzz_hil_actuator_controls_decode_exactly_or_are_dropped_and_counted(f):
     """HIL_ACTUATOR_CONTROLS with any field values (the simulator's side of the link): foreign
-    systems and non-finite controls are dropped and counted, the rest decoded exactly."""
+    systems and non-finite controls (any of the 16: a finned vehicle reads its output channels
+    from all of them) are dropped and counted, the rest decoded exactly."""
     end, conn = mavlink_end("vehicle", datagrams=False)
     msg = M.MAVLink_hil_actuator_controls_message(f["time_usec"], f["controls"], f["mode"], f["flags"])
     conn.chunks.append(msg.pack(encoder(f["src"])))
     frames = drain(end)
-    c = np.array(f["controls"][:4], dtype=np.float32).astype(float)
+    c = np.array(f["controls"], dtype=np.float32).astype(float)
     expected = "foreign" if f["src"][0] != VEHICLE_ID else "rx" if np.all(np.isfinite(c)) else "invalid"
     note(f"hil: {expected}")
     counted = {k: v for k, v in end.stats.items() if k != "tx" and v}
@@ -248,6 +249,7 @@ def test_fuzz_hil_actuator_controls_decode_exactly_or_are_dropped_and_counted(f)
     (frame,) = frames
     assert_sane_actuators(frame)
     assert frame.time_usec == f["time_usec"] and frame.thrust == c[0] and np.array_equal(frame.torque, c[1:4])
+    assert np.array_equal(frame.outputs, c)
     assert frame.armed == bool(f["mode"] & M.MAV_MODE_FLAG_SAFETY_ARMED)
 
 
