@@ -151,12 +151,14 @@ def test_lockstep_is_bit_for_bit_deterministic(lockstep_runs, transport):
 
 
 def test_real_time_holds_rate_and_error_shrinks(tmp_path):
-    spec = FlightSpec(transport="mavlink", lockstep=False, speed=1.0, duration=10.0,
+    # 20 s: tuned turns onto the reference's course before it closes (issue 11): in process |ξ̃|
+    # grows from 26.9 to 30.0 m in the turn, is back at 27.0 m after 10 s and at 15.9 m after 20 s
+    spec = FlightSpec(transport="mavlink", lockstep=False, speed=1.0, duration=20.0,
                       log=tmp_path / "rt.auvlog", status_interval=0.5)
     flight = _fly(spec, timeout=60.0)
     statuses = [s for _, s in flight.autopilot.status_lines() if s.get("t") is not None]
     steady = [s for s in statuses if s["t"] >= 1.0][:-1]   # the final line covers the shutdown
-    assert len(steady) >= 10, f"wanted ≥ 10 status lines over 10 s, got {len(steady)}: {statuses}"
+    assert len(steady) >= 20, f"wanted ≥ 20 status lines over 20 s, got {len(steady)}: {statuses}"
     rates = [s["rate_hz"] for s in steady]
     median = float(np.median(rates))
     assert MIN_RATE_HZ <= median <= 110.0, (
@@ -165,7 +167,7 @@ def test_real_time_holds_rate_and_error_shrinks(tmp_path):
     assert failsafes == ["none"], (f"wanted no failsafe in a real-time run, status lines show {failsafes}; "
                                    f"events:\n{flight.autopilot.text('stderr')}")
     errs = [s["err"] for s in statuses if s["err"] is not None]
-    assert errs[-1] < 0.9 * errs[0], f"wanted |ξ̃| to shrink over 10 s, went {errs[0]} → {errs[-1]} m"
+    assert errs[-1] < 0.9 * errs[0], f"wanted |ξ̃| to shrink over 20 s, went {errs[0]} → {errs[-1]} m"
 
 
 def _status_after(child, mark, predicate, timeout):

@@ -55,7 +55,9 @@ def test_lockstep_with_faults_flies_the_clean_flight_bit_for_bit(tmp_path, trans
 
 def test_real_time_with_loss_and_delay_flies_on_without_a_failsafe(tmp_path):
     faults = "loss=0.3,delay_ms=50,jitter_ms=20,seed={seed}"
-    cols, _ = fly(tmp_path, "rt", "mavlink", lockstep=False, duration=12.0,
+    # 20 s: tuned turns onto the reference's course before it closes (issue 11), in process
+    # |ξ̃| is 27.0 m after 10 s, 24.8 m after 12 s and 15.9 m after 20 s
+    cols, _ = fly(tmp_path, "rt", "mavlink", lockstep=False, duration=20.0,
                   sim_faults=faults.format(seed=1), autopilot_faults=faults.format(seed=2))
     assert np.all(cols["failsafe"] == 0), f"failsafes: {sorted(set(cols['failsafe']))}"
     active = cols["active"] == 1.0
