@@ -1,7 +1,8 @@
 """Benchmark for docs/BENCHMARKS.md, "Command start-up": wall time from exec to exit of the
 commands that do not fly, next to the bare floor of the same interpreter, interleaved so the
-load moves every row alike. Rows: `python -c pass` (floor), `python -c "import numpy"`
-(what pymavlink costs in any case), `auv --help`, `auv arm --help` and `auv param list --help`
+load moves every row alike. Rows: `python -c pass` (floor), `python -c "import numpy"` and
+pymavlink's `mavutil` (the floor of any command that opens a MAVLink link: mavutil imports
+numpy and, for pyinstaller, the MAVLink 1 "all" dialect), `auv --help`, `auv arm --help` and `auv param list --help`
 (the vehicle commands: their parser and every module they fly with), `auv campaign --help`
 (a command that flies, for contrast). Medians, min and p90 over --runs rounds.
 
@@ -22,6 +23,7 @@ import time
 ROWS = {
     "python -c pass (floor)": ["-c", "pass"],
     "python -c 'import numpy'": ["-c", "import numpy"],
+    "pymavlink's mavutil (as autopilot.mav sets it up)": ["-c", "from autopilot.mav import mavutil"],
     "auv --help": ["-m", "auv_tools.cli", "--help"],
     "auv arm --help": ["-m", "auv_tools.cli", "arm", "--help"],
     "auv param list --help": ["-m", "auv_tools.cli", "param", "list", "--help"],
@@ -54,9 +56,9 @@ def main(argv=None) -> int:
         print(json.dumps({"runs": args.runs, "load": os.getloadavg()[0], "rows": rows}, indent=1))
         return 0
     print(f"{args.runs} rounds, load {os.getloadavg()[0]:.1f}")
-    print(f"{'command':32s} {'median':>8s} {'min':>8s} {'p90':>8s} {'x floor':>8s}")
+    print(f"{'command':50s} {'median':>8s} {'min':>8s} {'p90':>8s} {'x floor':>8s}")
     for name, r in rows.items():
-        print(f"{name:32s} {r['median_s']:8.3f} {r['min_s']:8.3f} {r['p90_s']:8.3f} {r['over_floor']:8.1f}")
+        print(f"{name:50s} {r['median_s']:8.3f} {r['min_s']:8.3f} {r['p90_s']:8.3f} {r['over_floor']:8.1f}")
     return 0
 
 
