@@ -19,7 +19,7 @@ from autopilot.control.reference import CircleReference
 from autopilot.control.join import closing_profile
 from autopilot.control.rejoin import (CLOSE_LEG, DONE, FINAL_TURN_SHARE, JOIN, REJOIN_MIN_TIME, TURN_LEG,
                                      final_ramp, on_track, virtual_reference)
-from autopilot.control.turn import (closing_speed, heading_and_climb, munk_turn_rate, plan_turn,
+from autopilot.control.turn import (SPEED_STEPS, closing_speed, heading_and_climb, munk_turn_rate, plan_turn,
                                     turn_leg, wrap_angle)
 from autopilot.geometry import euler_to_rot
 
@@ -75,17 +75,22 @@ def test_turn_leg_is_a_bounded_rate_path_with_consistent_derivatives():
     assert np.linalg.norm(v_end) == pytest.approx(U_c)
 
 
-def test_closing_speed_keeps_the_virtual_speed_and_climb_in_bounds():
+def test_closing_speed_is_the_largest_on_its_grid_within_the_speed_and_climb_bounds():
+    """ṡ is searched on a grid of speed / SPEED_STEPS: it meets each bound and is within one
+    step of it, so a bound that binds is what sets the closing speed."""
     v_r = np.array([1.0, 0.0, 0.0])
+    step = 2.0 / SPEED_STEPS
     behind = np.array([-1.0, 0.0, 0.0])                          # ê: the vehicle is behind
     s = closing_speed(v_r, behind, 2.0, JOIN_P.speed_min, 1.8, JOIN_P.climb_max)
-    assert 1.0 + s <= 1.8 + 1e-9
+    assert 1.8 - step < 1.0 + s <= 1.8 + 1e-9, "a vehicle behind catches up at speed_max"
     below = np.array([0.0, 0.0, 1.0])                            # 10 m deep: climbs at most climb_max
     s = closing_speed(v_r, below, 2.0, JOIN_P.speed_min, 3.0, JOIN_P.climb_max)
-    assert s / 1.0 <= math.tan(JOIN_P.climb_max) + 1e-9
+    assert math.tan(JOIN_P.climb_max) - step < s <= math.tan(JOIN_P.climb_max) + 1e-9
     ahead = np.array([1.0, 0.0, 0.0])
     s = closing_speed(v_r, ahead, 2.0, JOIN_P.speed_min, 3.0, JOIN_P.climb_max)
-    assert 1.0 - s >= JOIN_P.speed_min - 1e-9, "a vehicle ahead waits, it does not reverse"
+    assert 1.0 - s == pytest.approx(JOIN_P.speed_min), "a vehicle ahead waits at speed_min, it does not reverse"
+    beside = np.array([0.0, 1.0, 0.0])                           # no bound binds: the closing speed's own
+    assert closing_speed(v_r, beside, 2.0, JOIN_P.speed_min, 3.0, JOIN_P.climb_max) == pytest.approx(2.0)
 
 
 # -- the sequence: turn leg, join, reference ----------------------------------------------
