@@ -57,6 +57,19 @@ def quat_to_rot(q):
 
 
 @njit(cache=True)
+def add_in_body(out, q, v):
+    """out[0:3] += Rᵀ v, R of the unit quaternion q (scalar first), in scalar arithmetic with
+    no 3×3 matrix built: a NED vector added in body axes (the simulators' V = V_h + Rᵀ v_f)."""
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    out[0] += (1.0 - 2.0 * (qy * qy + qz * qz)) * v[0] + 2.0 * (qx * qy + qw * qz) * v[1] \
+        + 2.0 * (qx * qz - qw * qy) * v[2]
+    out[1] += 2.0 * (qx * qy - qw * qz) * v[0] + (1.0 - 2.0 * (qx * qx + qz * qz)) * v[1] \
+        + 2.0 * (qy * qz + qw * qx) * v[2]
+    out[2] += 2.0 * (qx * qz + qw * qy) * v[0] + 2.0 * (qy * qz - qw * qx) * v[1] \
+        + (1.0 - 2.0 * (qx * qx + qy * qy)) * v[2]
+
+
+@njit(cache=True)
 def quat_derivative(q, omega):
     """q̇ = ½ q ⊗ (0, Ω) with Ω in the body frame, the quaternion form of Ṙ = R Ω× (1)."""
     w, x, y, z = q[0], q[1], q[2], q[3]

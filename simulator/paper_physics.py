@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from autopilot.geometry import cross, norm, quat_derivative, quat_to_rot
+from autopilot.geometry import add_in_body, cross, norm, quat_derivative, quat_to_rot
 
 N_STATE = 13
 
@@ -147,14 +147,7 @@ def body_velocity(x, v_f, P):
         for j in range(6):
             acc += P[_MINV + 6 * i + j] * x[7 + j]
         out[i] = acc
-    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
-    # V = V_h + Rᵀ v_f, the columns of R dotted with v_f
-    out[0] += (1.0 - 2.0 * (qy * qy + qz * qz)) * v_f[0] + 2.0 * (qx * qy + qw * qz) * v_f[1] \
-        + 2.0 * (qx * qz - qw * qy) * v_f[2]
-    out[1] += 2.0 * (qx * qy - qw * qz) * v_f[0] + (1.0 - 2.0 * (qx * qx + qz * qz)) * v_f[1] \
-        + 2.0 * (qy * qz + qw * qx) * v_f[2]
-    out[2] += 2.0 * (qx * qz + qw * qy) * v_f[0] + 2.0 * (qy * qz - qw * qx) * v_f[1] \
-        + (1.0 - 2.0 * (qx * qx + qy * qy)) * v_f[2]
+    add_in_body(out, x[3:7], v_f)                         # V = V_h + Rᵀ v_f
     return out
 
 

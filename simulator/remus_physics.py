@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
+from autopilot.geometry import add_in_body, quat_to_rot
+
 N_STATE = 18
 N_INPUT = 5
 N_FINS = 4
@@ -191,21 +193,10 @@ def fin_forces_into(P, nu_r, delta, tau):
 @njit(cache=True)
 def forces(x, v_f, P):
     """(τ_sum, ν over ground, R) of state x: the right-hand side's generalised force."""
-    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
-    R = np.empty((3, 3))
-    R[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-    R[0, 1] = 2.0 * (qx * qy - qw * qz)
-    R[0, 2] = 2.0 * (qx * qz + qw * qy)
-    R[1, 0] = 2.0 * (qx * qy + qw * qz)
-    R[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-    R[1, 2] = 2.0 * (qy * qz - qw * qx)
-    R[2, 0] = 2.0 * (qx * qz - qw * qy)
-    R[2, 1] = 2.0 * (qy * qz + qw * qx)
-    R[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+    R = quat_to_rot(x[3:7])
     nu_r = x[7:13]
     nu = nu_r.copy()
-    for i in range(3):                  # ν = ν_r + ν_c, ν_c = [Rᵀ v_f; 0]
-        nu[i] += R[0, i] * v_f[0] + R[1, i] * v_f[1] + R[2, i] * v_f[2]
+    add_in_body(nu, x[3:7], v_f)        # ν = ν_r + ν_c, ν_c = [Rᵀ v_f; 0]
     U = math.sqrt(nu[0] * nu[0] + nu[1] * nu[1] + nu[2] * nu[2])           # over ground
     U_r = math.sqrt(nu_r[0] * nu_r[0] + nu_r[1] * nu_r[1] + nu_r[2] * nu_r[2])
     alpha = math.atan2(nu_r[2], nu_r[0])                                    # angle of attack
@@ -269,14 +260,8 @@ def rhs_into(x, u, v_f, P, dx):
 @njit(cache=True)
 def body_velocity(x, v_f, P):
     """[V; Ω] (6,): ν over ground of state x."""
-    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
     out = x[7:13].copy()
-    out[0] += (1.0 - 2.0 * (qy * qy + qz * qz)) * v_f[0] + 2.0 * (qx * qy + qw * qz) * v_f[1] \
-        + 2.0 * (qx * qz - qw * qy) * v_f[2]
-    out[1] += 2.0 * (qx * qy - qw * qz) * v_f[0] + (1.0 - 2.0 * (qx * qx + qz * qz)) * v_f[1] \
-        + 2.0 * (qy * qz + qw * qx) * v_f[2]
-    out[2] += 2.0 * (qx * qz + qw * qy) * v_f[0] + 2.0 * (qy * qz - qw * qx) * v_f[1] \
-        + (1.0 - 2.0 * (qx * qx + qy * qy)) * v_f[2]
+    add_in_body(out, x[3:7], v_f)
     return out
 
 
