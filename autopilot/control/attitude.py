@@ -41,9 +41,15 @@ def roll_pitch(R):
 
 
 @njit(cache=True)
-def _band(x, x_max, k):
-    """The barrier's bounds on ẋ: [−k (x_max + x), k (x_max − x)]."""
-    return -k * (x_max + x), k * (x_max - x)
+def _excess(rate, x, x_max, k):
+    """How far `rate` (ẋ) lies outside the barrier's bounds [−k (x_max + x), k (x_max − x)]
+    (0 inside them)."""
+    lo, hi = -k * (x_max + x), k * (x_max - x)
+    if rate > hi:
+        return rate - hi
+    if rate < lo:
+        return rate - lo
+    return 0.0
 
 
 @njit(cache=True)
@@ -63,12 +69,7 @@ def attitude_guard(guard, R, Omega, Omega_d, Omega_d_dot):
     if guard.pitch_max > 0.0:
         rate = cp * out[1] - sp * out[2]
         rate_dot = -sp * phi_dot * out[1] + cp * out_dot[1] - cp * phi_dot * out[2] - sp * out_dot[2]
-        lo, hi = _band(theta, guard.pitch_max, guard.k_pitch)
-        x = 0.0
-        if rate > hi:
-            x = rate - hi
-        elif rate < lo:
-            x = rate - lo
+        x = _excess(rate, theta, guard.pitch_max, guard.k_pitch)
         if x != 0.0:
             x_dot = rate_dot + guard.k_pitch * theta_dot      # d/dt of either bound is −k θ̇
             out[1] -= x * cp
@@ -80,12 +81,7 @@ def attitude_guard(guard, R, Omega, Omega_d, Omega_d_dot):
         yz_dot = out_dot[1] * sp + out[1] * cp * phi_dot + out_dot[2] * cp - out[2] * sp * phi_dot
         rate = out[0] + tt * yz
         rate_dot = out_dot[0] + theta_dot / (ct * ct) * yz + tt * yz_dot
-        lo, hi = _band(phi, guard.roll_max, guard.k_roll)
-        y = 0.0
-        if rate > hi:
-            y = rate - hi
-        elif rate < lo:
-            y = rate - lo
+        y = _excess(rate, phi, guard.roll_max, guard.k_roll)
         if y != 0.0:
             out[0] -= y
             out_dot[0] -= rate_dot + guard.k_roll * phi_dot
