@@ -45,6 +45,16 @@ def derivative(kind, x, u, v_f, P):
 
 
 @njit(cache=True)
+def body_velocity(kind, x, v_f, P):
+    """[V; Ω] (6,) of dynamics `kind`: body velocity over ground and rates (the state frame's)."""
+    if kind == PAPER:
+        return paper_physics.body_velocity(x, v_f, P)
+    if kind == REMUS100:
+        return remus_physics.body_velocity(x, v_f, P)
+    raise ValueError("unknown dynamics kind")
+
+
+@njit(cache=True)
 def integrate(kind, x, u, v_f, P, duration, n_steps):
     """Classical RK4 over `duration` in `n_steps` equal steps, input held (zero-order hold).
     Returns a new array; x is not modified."""

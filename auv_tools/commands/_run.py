@@ -51,15 +51,32 @@ def add_output_options(p, out_default: Path, figures: str) -> None:
     p.add_argument("--no-figures", action="store_true", help=f"do not write {figures}")
 
 
-def run_profiles(profiles: dict, vehicle, scenario, duration: float, err, rates: Rates) -> dict:
+PER_TICK_HELP = ("fly the vehicle's per-frame code frame by frame (auv_tools/offline/closed_loop.py) even "
+                 "where the compiled loop, equal to it and faster, can fly the run")
+
+
+def add_loop_option(p) -> None:
+    """--per-tick: force the per-tick loop (auv_tools/offline/compiled_loop.py falls back to it
+    by itself for the runs it cannot fly, and says so)."""
+    p.add_argument("--per-tick", action="store_true", help=PER_TICK_HELP)
+
+
+def loop_note(fallback: str | None) -> str:
+    """What the output says about the loop a run used."""
+    return "compiled loop" if fallback is None else f"per-tick loop ({fallback})"
+
+
+def run_profiles(profiles: dict, vehicle, scenario, duration: float, err, rates: Rates,
+                 per_tick: bool = False) -> dict:
     """Fly each loaded profile on `scenario` in process at `rates` (the autopilot
     configuration's [rates]): warn (on `err`, a rich console) about gain conditions (19)/(38) a
-    tracking profile breaks at the scenario's speed, run it, and report its wall time.
-    Returns {name: RunRecord}."""
+    tracking profile breaks at the scenario's speed, run it (compiled where it can, unless
+    `per_tick`), and report its wall time and loop. Returns {name: RunRecord}."""
     import time
 
     from autopilot.control.conditions import check_gain_conditions
-    from auv_tools.offline.closed_loop import reference_for, run_closed_loop
+    from auv_tools.offline.closed_loop import reference_for
+    from auv_tools.offline.compiled_loop import fly
 
     for name, prof in profiles.items():
         if prof.kind == "tracking":
@@ -70,9 +87,9 @@ def run_profiles(profiles: dict, vehicle, scenario, duration: float, err, rates:
     for name, prof in profiles.items():
         start = time.perf_counter()
         with err.status(f"running the {name} profile for {duration:g} s"):
-            runs[name] = run_closed_loop(prof.controller(), vehicle, scenario, duration=duration,
-                                         rates=rates, name=name)
+            runs[name], fallback = fly(prof.controller(), vehicle, scenario, duration=duration,
+                                       rates=rates, name=name, per_tick=per_tick)
         note = " [red](diverged)[/]" if runs[name].diverged else ""
-        err.print(f"{name}: {duration:g} s simulated in {time.perf_counter() - start:.1f} s{note}",
-                  highlight=False)
+        err.print(f"{name}: {duration:g} s simulated in {time.perf_counter() - start:.1f} s, "
+                  f"{loop_note(fallback)}{note}", highlight=False)
     return runs

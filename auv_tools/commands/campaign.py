@@ -22,7 +22,7 @@ from rich.table import Table as RichTable
 from autopilot.argtypes import bounded_float, fraction, nonneg_float, positive_float, positive_int
 from autopilot.config.profiles import PROFILE_NAMES
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
-from auv_tools.commands._run import add_run_files, resolve_run_files
+from auv_tools.commands._run import add_loop_option, add_run_files, loop_note, resolve_run_files
 
 COMMANDS = {"campaign": "randomised robustness campaign of controller profiles"}
 
@@ -75,6 +75,7 @@ def add_parser(subparsers) -> None:
                    help="fly this trajectory mission (config/missions/*.toml, as auv-autopilot --mission) "
                         "instead of the scenario's reference; the scenario still gives the start and current")
     add_run_files(p)
+    add_loop_option(p)
     p.set_defaults(func=run)
 
 
@@ -98,7 +99,8 @@ def summary_table(name: str, s: dict) -> RichTable:
 
 def run(args: argparse.Namespace) -> int:
     from autopilot.config.profiles import load_profile
-    from auv_tools.offline.campaign import CampaignOptions, run_campaign, summarize, tasks, write_csv, write_figures
+    from auv_tools.offline.campaign import (CampaignOptions, loop_notes, run_campaign, summarize, tasks, write_csv,
+                                            write_figures)
 
     err = Console(stderr=True)
     resolve_run_files(args)
@@ -113,12 +115,15 @@ def run(args: argparse.Namespace) -> int:
         position_offset=args.position_offset, heading_offset_deg=args.heading_offset,
         attitude_offset_deg=args.attitude_offset, duration=args.duration,
         scenario=str(args.scenario), vehicle=str(args.vehicle), config=str(args.config),
-        profile_dir=str(args.profile_dir), mission=None if args.mission is None else str(args.mission))
+        profile_dir=str(args.profile_dir), mission=None if args.mission is None else str(args.mission),
+        per_tick=args.per_tick)
     indices = [args.only] if args.only is not None else range(args.first, args.first + args.runs)
     task_list = tasks(profiles, args.seed, indices, options)
     workers = args.workers or os.cpu_count() or 1
     where = f"Dask cluster {args.dask}" if args.dask else f"{workers} local worker{'s' * (workers > 1)}"
     err.print(f"{len(task_list)} cases ({', '.join(profiles)}; seed {args.seed}) on {where}", highlight=False)
+    for name, fallback in loop_notes(profiles, args.seed, indices[0], options).items():
+        err.print(f"{name}: {loop_note(fallback)}", highlight=False)
 
     start = time.perf_counter()
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("lost {task.fields[lost]}"),

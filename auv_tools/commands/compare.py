@@ -18,7 +18,8 @@ from rich.console import Console
 from autopilot.config.profiles import PROFILE_NAMES
 from autopilot.argtypes import positive_float
 from auv_tools.cli import EXIT_FAILED, EXIT_OK
-from auv_tools.commands._run import add_output_options, add_run_files, resolve_run_files, run_profiles
+from auv_tools.commands._run import (add_loop_option, add_output_options, add_run_files, resolve_run_files,
+                                     run_profiles)
 
 COMMANDS = {"compare": "run controller profiles side by side on one scenario"}
 
@@ -41,6 +42,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--duration", type=positive_float, metavar="S", help="simulated seconds (default: the scenario's)")
     add_output_options(p, DEFAULT_OUT, "the overlay figure")
     add_run_files(p)
+    add_loop_option(p)
     p.set_defaults(func=run)
 
 
@@ -92,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
     vehicle, scenario = load_vehicle(args.vehicle), load_scenario(args.scenario)
     profiles = {name: load_profile(name, args.config, args.profile_dir) for name in selected_profiles(args.profile)}
     duration = scenario.duration if args.duration is None else args.duration
-    runs = run_profiles(profiles, vehicle, scenario, duration, err, config.rates)
+    runs = run_profiles(profiles, vehicle, scenario, duration, err, config.rates,
+                        per_tick=args.per_tick)
     if not args.no_figures:
         try:
             file = write_overlay(runs, args.out)

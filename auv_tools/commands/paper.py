@@ -21,7 +21,8 @@ from autopilot.argtypes import positive_float
 from autopilot.config import load_autopilot_config
 from autopilot.config.profiles import PROFILE_NAMES
 from auv_tools.cli import EXIT_FAILED, EXIT_OK
-from auv_tools.commands._run import add_output_options, add_run_files, resolve_run_files, run_profiles
+from auv_tools.commands._run import (add_loop_option, add_output_options, add_run_files, resolve_run_files,
+                                     run_profiles)
 from simulator.scenario import load_scenario
 from simulator.vehicle import load_vehicle
 
@@ -70,6 +71,7 @@ def add_parser(subparsers) -> None:
                    help="simulated seconds (default: the scenario's, 200 s for the paper)")
     add_output_options(p, DEFAULT_OUT, "the PNG figures")
     add_run_files(p)
+    add_loop_option(p)
     p.set_defaults(func=run)
 
 
@@ -134,7 +136,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     duration = scenario.duration if args.duration is None else args.duration
     profiles = {name: load_profile(name, args.config, args.profile_dir) for name in CONTROLLERS[args.controller]}
-    runs = run_profiles(profiles, vehicle, scenario, duration, err, config.rates)
+    runs = run_profiles(profiles, vehicle, scenario, duration, err, config.rates,
+                        per_tick=args.per_tick)
 
     if not args.no_figures:
         try:

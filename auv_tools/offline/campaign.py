@@ -36,7 +36,8 @@ import numpy as np
 from autopilot.config import DEFAULT_AUTOPILOT, Rates, load_autopilot_config
 from autopilot.config.profiles import PROFILE_DIR, make_controller
 from autopilot.geometry import euler_to_quat, quat_to_euler
-from auv_tools.offline.closed_loop import RunRecord, run_closed_loop
+from auv_tools.offline.closed_loop import RunRecord
+from auv_tools.offline.compiled_loop import fly
 from auv_tools.offline.metrics import compute_metrics
 from simulator.model import DEFAULT_PHYSICS_HZ
 from simulator.scenario import DEFAULT_SCENARIO, Current, Scenario, load_scenario
@@ -71,6 +72,7 @@ class CampaignOptions:
     config: str = str(DEFAULT_AUTOPILOT)
     profile_dir: str = str(PROFILE_DIR)
     mission: str | None = None          # trajectory mission file: its reference instead of the scenario's
+    per_tick: bool = False              # the per-tick loop even where the compiled one can fly (compiled_loop.py)
 
 
 @dataclass(frozen=True)
@@ -216,16 +218,31 @@ def _controller(profile: str, config_file: str, profile_dir: str):
     return make_controller(profile, config_file, profile_dir)
 
 
-def case_run(profile: str, seed: int, index: int, options: CampaignOptions) -> tuple[Case, RunRecord]:
-    """Build and run one case (used by the workers, and again for the worst-case figures)."""
+def case_flight(profile: str, seed: int, index: int, options: CampaignOptions) -> tuple[Case, RunRecord, str | None]:
+    """Build and run one case: (case, run, None) from the compiled loop, or with the reason it
+    ran on the per-tick path (compiled_loop.fly); both give the same record."""
     vehicle, scenario = _base(options.vehicle, options.scenario)
     case = make_case(seed, index, vehicle, scenario, options)
     controller = _controller(profile, options.config, options.profile_dir)
     reference = _mission_reference(options.mission) if options.mission else None
-    run = run_closed_loop(controller, case.vehicle, case.scenario, duration=options.duration,
-                          rates=_rates(options.config), physics_hz=options.physics_hz,
-                          reference=reference, name=profile)
+    run, fallback = fly(controller, case.vehicle, case.scenario, duration=options.duration,
+                        rates=_rates(options.config), physics_hz=options.physics_hz,
+                        reference=reference, name=profile, per_tick=options.per_tick)
+    return case, run, fallback
+
+
+def case_run(profile: str, seed: int, index: int, options: CampaignOptions) -> tuple[Case, RunRecord]:
+    """Build and run one case (used by the workers, and again for the worst-case figures)."""
+    case, run, _ = case_flight(profile, seed, index, options)
     return case, run
+
+
+def loop_notes(profiles: Iterable[str], seed: int, index: int, options: CampaignOptions) -> dict[str, str | None]:
+    """Per profile, why its cases run on the per-tick path (None: compiled), from a one-frame
+    flight of case `index`; that flight also compiles the loop into numba's on-disk cache once,
+    here, so that a pool's workers load it instead of each compiling it."""
+    one_frame = dataclasses.replace(options, duration=1.0 / _rates(options.config).inner_hz)
+    return {p: case_flight(p, seed, index, one_frame)[2] for p in profiles}
 
 
 def run_case(task: tuple[str, int, int, CampaignOptions]) -> dict:

@@ -1,0 +1,306 @@
+"""The in-process closed loop compiled as a whole: one numba call flies one case.
+
+`run_closed_loop` (closed_loop.py) runs the vehicle's per-frame code: a dozen Python → numba
+crossings and small objects per frame, ~50 µs, of which the arithmetic is a few µs. Here the
+same frame sequence runs inside one compiled call, composed of the kernels that code calls:
+
+    simulated vehicle   state frame: body_velocity (simulator.integrator) at the current of
+                        the period's start; RK4 `integrate` for one period with the input held
+    StateInput          the finite and quaternion-norm checks, the renormalised quaternion
+    lockstep scheduler  outer, then inner loop, each on its deadlines with dt between them
+    ControlCore         the reference sampled at the frame time (`_circle`), the law's packed
+                        kernels (`_outer_packed`/`_inner_packed`, or `_baseline_tick` at the
+                        outer rate, held by the inner ticks), the controller failsafe on a
+                        non-finite command, the ActuatorFrame's normalisation
+    actuators           the vehicle's limit of the denormalised command (VehicleModel.limit)
+
+No control law is copied: the kernels are the ones the per-tick path calls. What is restated
+is the glue (the scheduler's deadline arithmetic, the frame checks, the normalisation), and
+tests/model/test_compiled_loop.py holds it equal to run_closed_loop bit for bit (record and
+campaign metrics) on the paper scenario and on perturbed campaign cases.
+
+What it flies: TrackingController (any law) and BaselineController with torque actuators, on
+the paper's vehicle (VehicleModel), along a CircleReference, in a constant, step or slowly
+varying current. Anything else (REMUS and its actuator allocation, a trajectory mission,
+retargets, another controller or current) falls back to run_closed_loop: `fly` says why.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from numba import njit
+
+from autopilot.config import Rates
+from autopilot.control.baseline import BaselineController, _baseline_tick
+from autopilot.control.controller import N_DIAG, TrackingController, _inner_packed, _outer_packed
+from autopilot.control.layout import Layout
+from autopilot.control.params import Limits
+from autopilot.control.reference import CircleReference, Reference, _circle
+from autopilot.geometry import quat_to_rot
+from autopilot.runtime.scheduler import _EPS as SCHEDULER_EPS
+from autopilot.vehicle.state_input import QUAT_TOLERANCE
+from auv_tools.offline.closed_loop import (Controller, RunRecord, as_controller, default_rates, reference_for,
+                                           run_closed_loop)
+from simulator import integrator
+from simulator.dynamics import model_for
+from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
+from simulator.scenario import Current, Scenario, StepCurrent
+from simulator.simulated_vehicle import SimulatedVehicle
+
+TRACKING, BASELINE = 0, 1
+"""The law kernels the compiled loop switches between (numba cannot cache a kernel passed in)."""
+
+CIRCLE = Layout([
+    ("radius", 1, "m"),
+    ("omega", 1, "rad/s"),
+    ("turn", 1, ""),                   # +1 starboard, −1 port
+    ("t0", 1, "s"),
+    ("origin", 3, "m"),                # NED
+    ("rot", 9, ""),                    # heading rotation, row by row
+])
+"""A CircleReference's arguments of `_circle`."""
+
+CURRENT_KINDS = ("constant", "step", "slow")
+CURRENT = Layout([
+    ("kind", 1, "", CURRENT_KINDS),
+    ("velocity", 3, "m/s"),            # constant; before the step; the slow current's base
+    ("step_time", 1, "s"),
+    ("step_velocity", 3, "m/s"),
+    ("amplitude", 3, "m/s"),           # slow current: v_f0 + a sin(2π t / period + phase)
+    ("period", 1, "s"),
+    ("phase", 1, "rad"),
+])
+"""The ocean currents a compiled case can fly (simulator.scenario, campaign.SlowCurrent)."""
+
+_C = CIRCLE.indices()
+_V = CURRENT.indices()
+_STEP = float(CURRENT_KINDS.index("step"))
+_SLOW = float(CURRENT_KINDS.index("slow"))
+
+
+def pack_circle(ref: CircleReference) -> np.ndarray:
+    return CIRCLE.pack({"radius": ref.radius, "omega": ref.omega, "turn": float(ref.turn), "t0": ref.t0,
+                        "origin": ref.origin, "rot": np.asarray(ref._rot, dtype=float).ravel()})
+
+
+def pack_current(current: Current) -> np.ndarray | None:
+    """The packed current, or None for a kind the compiled loop does not know."""
+    from auv_tools.offline.campaign import SlowCurrent
+
+    zero = np.zeros(3)
+    values = {"kind": "constant", "velocity": current.velocity, "step_time": 0.0, "step_velocity": zero,
+              "amplitude": zero, "period": 1.0, "phase": 0.0}
+    if type(current) is StepCurrent:
+        values.update(kind="step", step_time=current.step_time, step_velocity=current.step_velocity)
+    elif type(current) is SlowCurrent:
+        values.update(kind="slow", amplitude=current.amplitude, period=current.period, phase=current.phase)
+    elif type(current) is not Current:
+        return None
+    return CURRENT.pack(values)
+
+
+@njit(cache=True)
+def current_at(C, t):
+    """v_f (m/s, NED) at time t of a packed current: Current/StepCurrent/SlowCurrent.velocity_at."""
+    kind = C[_V.kind]
+    if kind == _STEP:
+        if t >= C[_V.step_time]:
+            return C[_V.step_velocity].copy()
+        return C[_V.velocity].copy()
+    if kind == _SLOW:
+        return C[_V.velocity] + C[_V.amplitude] * math.sin(2.0 * math.pi * t / C[_V.period] + C[_V.phase])
+    return C[_V.velocity].copy()
+
+
+@njit(cache=True)
+def _lockstep_due(t, start, k, period):
+    """(due, k) of one periodic loop of the LockstepScheduler at frame time t: due when its
+    next deadline is reached, k then skipped to the latest deadline passed (_Loop.tick)."""
+    if start + k * period <= t + SCHEDULER_EPS:
+        latest = math.floor((t - start + SCHEDULER_EPS) / period)
+        if latest > k:
+            k = latest
+        return True, k
+    return False, k
+
+
+@njit(cache=True)
+def _vehicle_input(T, Gamma, thrust_max, torque_max, lim):
+    """The input the simulated vehicle applies: the ActuatorFrame's normalisation by the
+    controller's limits (ControlCore._frame), denormalised by the vehicle's full scale and
+    clipped to its limits; a non-finite value drives nothing (VehicleModel.command/limit)."""
+    u = np.empty(4)
+    values = (T / thrust_max * lim[0], Gamma[0] / torque_max[0] * lim[1],
+              Gamma[1] / torque_max[1] * lim[2], Gamma[2] / torque_max[2] * lim[3])
+    for i in range(4):
+        v = values[i]
+        if not math.isfinite(v):
+            u[:] = 0.0
+            return u
+        u[i] = lim[i] if v > lim[i] else (-lim[i] if v < -lim[i] else v)
+    return u
+
+
+@njit(cache=True)
+def _finite(a):
+    for v in a:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@njit(cache=True)
+def fly_case(law, P, A, S0, kind, VP, x0, lim, C, RC, n_frames, period_us, n_sub, outer_period,
+             inner_period, thrust_max, torque_max, record,
+             xi_col, xi_r_col, q_col, V_col, Om_col, thrust_col, torque_col, flags_col, diag_col):
+    """Fly one case; rows 0..n−1 of the columns filled when `record`. Returns (n, diverged)."""
+    x = x0.copy()
+    S = S0.copy()
+    dt_frame = period_us * 1e-6
+    rc = RC[_C.rot].copy().reshape((3, 3))
+    origin = RC[_C.origin].copy()
+    o_start, o_k, o_prev = 0.0, 0, 0.0
+    i_start, i_k, i_prev = 0.0, 0, 0.0
+    outer_time = 0.0
+    T_cmd, Od, Odd = 0.0, np.zeros(3), np.zeros(3)
+    T, Gamma, flags = 0.0, np.zeros(3), np.zeros(4, dtype=np.int8)
+    diag = np.zeros(N_DIAG)
+    xi_r = np.zeros(3)
+    answered = False
+    for k in range(n_frames):
+        # the simulated vehicle's state frame k
+        t = (k * period_us) * 1e-6
+        v_f = current_at(C, t)
+        nu = integrator.body_velocity(kind, x, v_f, VP)
+        # contiguous copies: the law's kernels are then the specialisations the per-tick path
+        # compiled (and cached) for the frame's arrays
+        xi, q, V, Om = x[0:3].copy(), x[3:7].copy(), nu[0:3].copy(), nu[3:6].copy()
+        # StateInput.classify: an invalid frame is dropped (run_closed_loop: diverged)
+        if not (_finite(xi) and _finite(q) and _finite(V) and _finite(Om)):
+            return k, True
+        qn = math.sqrt(q @ q)
+        if abs(qn - 1.0) > QUAT_TOLERANCE:
+            return k, True
+        if qn != 1.0:
+            q = q / qn
+        R = quat_to_rot(q)
+        # the lockstep scheduler: outer loop, then inner loop; the first frame starts both
+        if k == 0:
+            o_start, i_start = t, t
+        o_due, o_k = _lockstep_due(t, o_start, o_k, outer_period)
+        if o_due:
+            deadline = o_start + o_k * outer_period
+            dt = outer_period if k == 0 else deadline - o_prev
+            xi_r, v_r, a_r, j_r = _circle(RC[_C.radius], RC[_C.omega], RC[_C.turn], RC[_C.t0], origin, rc,
+                                          t - 0.0)
+            if law == TRACKING:
+                T_cmd, Od, Odd, S, diag = _outer_packed(P, S, xi, R, V, Om, xi_r, v_r, a_r, j_r, dt)
+            else:
+                T, Gamma, flags, S, diag, _ = _baseline_tick(P, A, S, xi, R, V, Om, xi_r, v_r, a_r, dt)
+                if not (math.isfinite(T) and _finite(Gamma)):
+                    return k, True           # the controller failsafe
+                answered = True
+            outer_time = t
+            o_prev = deadline
+            o_k += 1
+        i_due, i_k = _lockstep_due(t, i_start, i_k, inner_period)
+        if i_due:
+            deadline = i_start + i_k * inner_period
+            dt = inner_period if k == 0 else deadline - i_prev
+            if law == TRACKING:
+                since_outer = max(0.0, t - outer_time)
+                T, Gamma, flags, S, finite, _ = _inner_packed(P, A, S, R, V, Om, T_cmd, Od + Odd * since_outer,
+                                                              Odd, dt, diag)
+                if not finite:
+                    return k, True           # the controller failsafe
+                answered = True
+            i_prev = deadline
+            i_k += 1
+        if not answered:
+            return k, True
+        if record:
+            xi_col[k] = xi
+            xi_r_col[k] = xi_r
+            q_col[k] = q
+            V_col[k] = V
+            Om_col[k] = Om
+            thrust_col[k] = T
+            torque_col[k] = Gamma
+            flags_col[k] = flags
+            diag_col[k] = diag
+        u = _vehicle_input(T, Gamma, thrust_max, torque_max, lim)
+        x = integrator.integrate(kind, x, u, v_f, VP, dt_frame, n_sub)
+        if not math.isfinite(x.sum()):
+            return k + 1, True
+    return n_frames, False
+
+
+def unsupported(controller, vehicle, reference: Reference, retargets=()) -> str | None:
+    """Why this run cannot be compiled (None: it can)."""
+    if retargets:
+        return "a retarget mid-flight"
+    if not isinstance(reference, CircleReference):
+        return f"the reference is a {type(reference).__name__}, not a circle"
+    if type(controller) not in (TrackingController, BaselineController):
+        return f"the controller is a {type(controller).__name__}"
+    if controller.actuators is not None:
+        return "the controller allocates to actuators"
+    if not isinstance(model_for(vehicle), VehicleModel):
+        return f"the vehicle's dynamics are {model_for(vehicle).name!r}, not the paper's"
+    return None
+
+
+def run_compiled(params: Controller, vehicle, scenario: Scenario, duration: float | None = None,
+                 rates: Rates | None = None, physics_hz: float = DEFAULT_PHYSICS_HZ,
+                 reference: Reference | None = None, name: str | None = None, record: bool = True) -> RunRecord:
+    """run_closed_loop's record, from one compiled call (ValueError for a run it cannot fly:
+    `unsupported`, or a current it does not know). `record=False` flies without filling the
+    columns (a benchmark's floor): the record then has only t and `diverged`."""
+    duration = scenario.duration if duration is None else duration
+    rates = rates or default_rates()
+    reference = reference or reference_for(scenario)
+    controller = as_controller(params)
+    why = unsupported(controller, vehicle, reference)
+    current = pack_current(scenario.current)
+    if why is None and current is None:
+        why = f"the current is a {type(scenario.current).__name__}"
+    if why is not None:
+        raise ValueError(f"the compiled loop cannot fly this run: {why}")
+    limits: Limits = controller.params.limits
+    label = name or getattr(controller, "law", None) or getattr(params, "law", type(controller).__name__)
+    model = model_for(vehicle)
+    sim = SimulatedVehicle(model, scenario, rates.inner_hz, physics_hz, lockstep=True)
+    law = BASELINE if isinstance(controller, BaselineController) else TRACKING
+    n = int(round(duration * rates.inner_hz))
+    rows = n if record else 0
+    cols = (np.zeros((rows, 3)), np.zeros((rows, 3)), np.zeros((rows, 4)), np.zeros((rows, 3)),
+            np.zeros((rows, 3)), np.zeros(rows), np.zeros((rows, 3)), np.zeros((rows, 4), dtype=np.int8),
+            np.zeros((rows, N_DIAG)))
+    torque_max = np.asarray(limits.torque_max, dtype=float)
+    n, diverged = fly_case(law, controller._P, controller._A, controller.initial_state().x,
+                           integrator.KINDS[model.name], model._P, sim.x, np.array(model._limits), current,
+                           pack_circle(reference), n, sim.period_us, sim.n_sub, rates.control_dt,
+                           1.0 / rates.inner_hz, float(limits.thrust_max), torque_max, record, *cols)
+    xi, xi_r, q, V, Om, thrust, torque, flags, diag = (c[:n] for c in cols)
+    t = np.arange(n) * sim.period_us * 1e-6
+    return RunRecord(name=label, t=t, xi=xi, xi_r=xi_r, q=q, V=V, Omega=Om, thrust=thrust, torque=torque,
+                     flags=flags, diag=diag, thrust_max=float(limits.thrust_max), torque_max=torque_max,
+                     diverged=bool(diverged))
+
+
+def fly(params: Controller, vehicle, scenario: Scenario, duration: float | None = None,
+        rates: Rates | None = None, physics_hz: float = DEFAULT_PHYSICS_HZ, reference: Reference | None = None,
+        name: str | None = None, retargets: Sequence = (), per_tick: bool = False) -> tuple[RunRecord, str | None]:
+    """(the run, None) from the compiled loop when it can fly it, else (run_closed_loop's run,
+    why it fell back); `per_tick` forces the per-tick path (reason "--per-tick")."""
+    controller = as_controller(params)
+    ref = reference or reference_for(scenario)
+    why = "--per-tick" if per_tick else unsupported(controller, vehicle, ref, retargets)
+    if why is None and pack_current(scenario.current) is None:
+        why = f"the current is a {type(scenario.current).__name__}"
+    if why is None:
+        return run_compiled(controller, vehicle, scenario, duration, rates, physics_hz, ref, name), None
+    return run_closed_loop(controller, vehicle, scenario, duration, rates, physics_hz, ref, name, retargets), why
