@@ -80,12 +80,14 @@ def test_a_step_current_and_a_turned_circle_are_the_per_tick_record():
 
 @pytest.mark.parametrize("when", [0.0, 2.5])
 def test_a_run_that_diverges_stops_at_the_same_frame(when):
-    """A current of 1e200 m/s from `when` on: the command (or the state) stops being a number."""
+    """A current of 1e200 m/s from `when` on: tuned's command stops being a number at that
+    frame (the baseline's bounded guidance flies on, or its state overflows a frame later)."""
     scenario = dataclasses.replace(SCENARIO, current=StepCurrent(np.zeros(3), step_time=when,
                                                                  step_velocity=np.array([1e200, 0.0, 0.0])))
     for profile in ("tuned", "baseline"):
         per_tick, compiled = both(make_controller(profile), VEHICLE, scenario, duration=5.0)
-        assert compiled.diverged and len(compiled.t) == round(when * 100)
+        if profile == "tuned":
+            assert compiled.diverged and len(compiled.t) == round(when * 100)
         assert_same_record(per_tick, compiled)
 
 
