@@ -57,6 +57,15 @@ def quat_to_rot(q):
 
 
 @njit(cache=True)
+def quat_to_rot_series(Q):
+    """(N, 3, 3) rotations of an (N, 4) array of unit quaternions, quat_to_rot row by row in one call."""
+    out = np.empty((Q.shape[0], 3, 3))
+    for i in range(Q.shape[0]):
+        out[i] = quat_to_rot(Q[i])
+    return out
+
+
+@njit(cache=True)
 def add_in_body(out, q, v):
     """out[0:3] += Rᵀ v, R of the unit quaternion q (scalar first), in scalar arithmetic with
     no 3×3 matrix built: a NED vector added in body axes (the simulators' V = V_h + Rᵀ v_f)."""

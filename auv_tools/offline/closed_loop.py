@@ -24,7 +24,7 @@ from autopilot.config import DEFAULT_AUTOPILOT, Rates, load_autopilot_config
 from autopilot.control.controller import DIAG_FIELDS, Measurement, TrackingController
 from autopilot.control.params import ControllerParams, Limits
 from autopilot.control.reference import CircleReference, Reference
-from autopilot.geometry import euler_series, quat_to_rot
+from autopilot.geometry import euler_series, quat_to_rot_series
 from autopilot.frames import StateFrame
 from autopilot.runtime.clock import LockstepClock
 from autopilot.runtime.scheduler import LockstepScheduler, Tick
@@ -63,8 +63,7 @@ class RunRecord:
     @property
     def euler(self) -> np.ndarray:
         """(N, 3) roll, pitch, yaw (rad), yaw unwrapped."""
-        R = np.stack([quat_to_rot(q) for q in self.q]) if len(self.q) else np.zeros((0, 3, 3))
-        return euler_series(R)
+        return euler_series(quat_to_rot_series(np.ascontiguousarray(self.q, dtype=float)))
 
     def diag_column(self, name: str) -> np.ndarray:
         return self.diag[:, DIAG_FIELDS.index(name)]
