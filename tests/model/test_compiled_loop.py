@@ -120,3 +120,26 @@ def test_what_it_cannot_fly_falls_back_and_says_why():
     assert why == "the current is a Wobbly"
     with pytest.raises(ValueError, match="cannot fly this run: the current is a Wobbly"):
         run_compiled(controller, VEHICLE, dataclasses.replace(SCENARIO, current=Wobbly(np.ones(3))), duration=0.1)
+
+
+def test_auv_campaign_and_compare_give_the_same_results_on_either_loop(tmp_path, capsys):
+    """The CSV of a campaign (two workers: the pool loads the loop the main process compiled)
+    and `auv compare --json` are the same with --per-tick; stderr names the loop each profile flew."""
+    from auv_tools.cli import main
+
+    csv = {}
+    for flag in ([], ["--per-tick"]):
+        out = tmp_path / ("per_tick" if flag else "compiled")
+        assert main(["campaign", "--runs", "2", "--seed", "9001", "--profile", "tuned", "--profile", "baseline",
+                     "--duration", "20", "--workers", "2", "--no-figures", "--out", str(out), *flag]) == 0
+        err = capsys.readouterr().err
+        note = "per-tick loop (--per-tick)" if flag else "compiled loop"
+        assert f"tuned: {note}" in err and f"baseline: {note}" in err, err
+        csv[bool(flag)] = (out / "results.csv").read_text()
+    assert csv[False] == csv[True] and csv[False].count("\n") == 5
+    compare = {}
+    for flag in ([], ["--per-tick"]):
+        assert main(["compare", "--profile", "tuned", "--profile", "baseline", "--duration", "20", "--json",
+                     "--no-figures", *flag]) == 0
+        compare[bool(flag)] = capsys.readouterr().out
+    assert compare[False] == compare[True]
