@@ -82,6 +82,7 @@ _SLOW = float(CURRENT_KINDS.index("slow"))
 
 
 def pack_circle(ref: CircleReference) -> np.ndarray:
+    """The packed arguments of `_circle` for `ref` (CircleReference.sample's)."""
     return CIRCLE.pack({"radius": ref.radius, "omega": ref.omega, "turn": float(ref.turn), "t0": ref.t0,
                         "origin": ref.origin, "rot": np.asarray(ref._rot, dtype=float).ravel()})
 
@@ -146,6 +147,7 @@ def _vehicle_input(T, Gamma, thrust_max, torque_max, lim):
 
 @njit(cache=True)
 def _finite(a):
+    """Every value a number (np.all(np.isfinite(a)) without the temporary)."""
     for v in a:
         if not math.isfinite(v):
             return False
@@ -156,7 +158,14 @@ def _finite(a):
 def fly_case(law, P, A, S0, kind, VP, x0, lim, C, RC, n_frames, period_us, n_sub, outer_period,
              inner_period, thrust_max, torque_max, record,
              xi_col, xi_r_col, q_col, V_col, Om_col, thrust_col, torque_col, flags_col, diag_col):
-    """Fly one case; rows 0..n−1 of the columns filled when `record`. Returns (n, diverged)."""
+    """Fly one case of n_frames state frames; returns (n, diverged), rows 0..n−1 of the columns
+    filled when `record` (run_closed_loop's columns, in its order).
+
+    law, P, A, S0: TRACKING or BASELINE, the controller's packed parameters, actuator model and
+    initial state; kind, VP, x0, lim: the vehicle's dynamics kind, packed parameters, initial
+    state and actuator limits (T, Γ1..3); C, RC: the packed current and circle; period_us,
+    n_sub: the state period and its RK4 steps; outer_period, inner_period: the loops' periods;
+    thrust_max, torque_max: the controller's full scale the ActuatorFrame is normalised by."""
     x = x0.copy()
     S = S0.copy()
     dt_frame = period_us * 1e-6
@@ -248,8 +257,9 @@ def unsupported(controller, vehicle, reference: Reference, retargets=()) -> str 
         return f"the controller is a {type(controller).__name__}"
     if controller.actuators is not None:
         return "the controller allocates to actuators"
-    if not isinstance(model_for(vehicle), VehicleModel):
-        return f"the vehicle's dynamics are {model_for(vehicle).name!r}, not the paper's"
+    model = model_for(vehicle)
+    if not isinstance(model, VehicleModel):
+        return f"the vehicle's dynamics are {model.name!r}, not the paper's"
     return None
 
 
