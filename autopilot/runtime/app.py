@@ -219,14 +219,16 @@ class AutopilotApp:
                 "transport": self.opt.transport}
 
     def _warm_up(self) -> None:
-        """Run the control law once on a dummy state before the link opens, so loading the
-        compiled kernels does not stall the first real frames (the vehicle would re-send)."""
+        """Run one tick of the path the loops will run (outer and inner for a multi-rate law,
+        step() for a single-rate one), on a throwaway core and a dummy state, before the link
+        opens: compiling or loading the kernels must not stall the first real frames (the
+        vehicle would re-send) nor warm a kernel the loops never call."""
         dummy = StateFrame(0, 0, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]),
                            np.zeros(3))
-        controller = self.core.controller
         reference = self.mission.reference if self.mission is not None else CircleReference()
-        controller.step(controller.initial_state(), self.core.measurement(dummy), reference.sample(0.0),
-                        self.config.rates.control_dt)
+        core = ControlCore(self.core.controller, reference, self.core.limits)
+        core.arm()
+        core.tick(dummy, self.config.rates.control_dt)
 
     async def _stop_after(self, seconds: float) -> None:
         await asyncio.sleep(seconds)
