@@ -12,17 +12,21 @@ same frame sequence runs inside one compiled call, composed of the kernels that 
                         kernels (`_outer_packed`/`_inner_packed`, or `_baseline_tick` at the
                         outer rate, held by the inner ticks), the controller failsafe on a
                         non-finite command, the ActuatorFrame's normalisation
-    actuators           the vehicle's limit of the denormalised command (VehicleModel.limit)
+    actuators           the vehicle's limit of the denormalised command (VehicleModel.limit),
+                        or for a finned vehicle the allocation's actuator commands out on the
+                        channel map and back through the vehicle's wiring and limits
+                        (Actuators.outputs, Remus100Model.command)
 
 No control law is copied: the kernels are the ones the per-tick path calls. What is restated
 is the glue (the scheduler's deadline arithmetic, the frame checks, the normalisation), and
 tests/model/test_compiled_loop.py holds it equal to run_closed_loop bit for bit (record and
 campaign metrics) on the paper scenario and on perturbed campaign cases.
 
-What it flies: TrackingController (any law) and BaselineController with torque actuators, on
-the paper's vehicle (VehicleModel), along a CircleReference, in a constant, step or slowly
-varying current. Anything else (REMUS and its actuator allocation, a trajectory mission,
-retargets, another controller or current) falls back to run_closed_loop: `fly` says why.
+What it flies: TrackingController (any law) and BaselineController on the paper's vehicle
+(VehicleModel) or on REMUS 100 with the configuration's [actuators], along a CircleReference,
+in a constant, step or slowly varying current. Anything else (a trajectory mission, retargets,
+REMUS without [actuators], another controller, dynamics or current) falls back to
+run_closed_loop: `fly` says why.
 """
 
 from __future__ import annotations
@@ -36,7 +40,9 @@ from numba import njit
 from autopilot.config import Rates
 from autopilot.control.baseline import BaselineController, _baseline_tick
 from autopilot.control.controller import N_DIAG, TrackingController, _inner_packed, _outer_packed
+from autopilot.control.allocation import ACTUATOR_NAMES
 from autopilot.control.layout import Layout
+from autopilot.control.outputs import Actuators
 from autopilot.control.params import Limits
 from autopilot.control.reference import CircleReference, Reference, _circle
 from autopilot.geometry import quat_to_rot
@@ -47,6 +53,7 @@ from auv_tools.offline.closed_loop import (Controller, RunRecord, as_controller,
 from simulator import integrator
 from simulator.dynamics import model_for
 from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
+from simulator.remus100 import Remus100Model
 from simulator.scenario import Current, Scenario, StepCurrent
 from simulator.simulated_vehicle import SimulatedVehicle
 
@@ -75,7 +82,28 @@ CURRENT = Layout([
 ])
 """The ocean currents a compiled case can fly (simulator.scenario, campaign.SlowCurrent)."""
 
+SERVO = Layout([
+    ("function", 1, ""),               # index into ACTUATOR_NAMES, −1: none
+    ("reversed", 1, ""),               # 1: the servo turns against its command
+    ("trim", 1, ""),
+    ("min", 1, ""),
+    ("max", 1, ""),
+])
+"""One output channel of the autopilot's channel map (outputs.Servo): a row of the packed map."""
+
+FINNED = Layout([
+    ("full_scale", 5, ""),             # the autopilot's actuators: n_max (rpm), δ_max (rad) ×4
+    ("channel", 5, ""),                # the vehicle's wiring: bus channel of each actuator
+    ("scale", 5, ""),                  # its full scale, signed by the servo's direction
+    ("lo", 5, ""),                     # its limits (rpm, rad)
+    ("hi", 5, ""),
+])
+"""A finned vehicle's actuator chain: the autopilot's normalisation (Actuators) and the
+vehicle's channel reading and limits (Remus100Model.command)."""
+
 _C = CIRCLE.indices()
+_SV = SERVO.indices()
+_F = FINNED.indices()
 _V = CURRENT.indices()
 _STEP = float(CURRENT_KINDS.index("step"))
 _SLOW = float(CURRENT_KINDS.index("slow"))
@@ -85,6 +113,19 @@ def pack_circle(ref: CircleReference) -> np.ndarray:
     """The packed arguments of `_circle` for `ref` (CircleReference.sample's)."""
     return CIRCLE.pack({"radius": ref.radius, "omega": ref.omega, "turn": float(ref.turn), "t0": ref.t0,
                         "origin": ref.origin, "rot": np.asarray(ref._rot, dtype=float).ravel()})
+
+
+def pack_channel_map(actuators: Actuators) -> np.ndarray:
+    """(N_OUTPUTS, SERVO.size): the channel map's servos, one row each."""
+    rows = [SERVO.pack({"function": float(ACTUATOR_NAMES.index(sv.function)) if sv.function != "none" else -1.0,
+                        "reversed": float(sv.reversed), "trim": sv.trim, "min": sv.min, "max": sv.max})
+            for sv in actuators.channels.servos]
+    return np.array(rows, dtype=float).reshape(len(rows), SERVO.size)
+
+
+def pack_finned(actuators: Actuators, model: Remus100Model) -> np.ndarray:
+    return FINNED.pack({"full_scale": actuators._full_scale, "channel": model._channels.astype(float),
+                        "scale": model._scale, "lo": model._lo, "hi": model._hi})
 
 
 def pack_current(current: Current) -> np.ndarray | None:
@@ -146,6 +187,40 @@ def _vehicle_input(T, Gamma, thrust_max, torque_max, lim):
 
 
 @njit(cache=True)
+def _servo_output(M, i, c):
+    """Channel i's value of the normalised command c (outputs.Servo.output, min/max as Python's)."""
+    s = -c if M[i, _SV.reversed] != 0.0 else c
+    trim = M[i, _SV.trim]
+    o = trim + s * ((M[i, _SV.max] - trim) if s >= 0.0 else (trim - M[i, _SV.min]))
+    o = M[i, _SV.min] if M[i, _SV.min] > o else o
+    return M[i, _SV.max] if M[i, _SV.max] < o else o
+
+
+@njit(cache=True)
+def _finned_input(act, M, F):
+    """The input a finned vehicle applies: the actuator commands normalised and sent out on the
+    channel map (Actuators.outputs; ActuatorFrame.channels), read back through the vehicle's
+    wiring, clipped to ±1, scaled and limited (Remus100Model.command/limit)."""
+    c = act / F[_F.full_scale]
+    channels = np.zeros(16)
+    for i in range(M.shape[0]):
+        f = int(M[i, _SV.function])
+        channels[i] = _servo_output(M, i, c[f]) if f >= 0 else 0.0
+    channel, scale, lo, hi = F[_F.channel], F[_F.scale], F[_F.lo], F[_F.hi]
+    u = np.empty(channel.shape[0])
+    for j in range(channel.shape[0]):
+        v = channels[int(channel[j])]
+        v = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        u[j] = v * scale[j]
+    if not _finite(u):
+        return np.zeros(channel.shape[0])
+    for j in range(channel.shape[0]):
+        v = u[j] if u[j] >= lo[j] else lo[j]          # np.maximum, then np.minimum
+        u[j] = v if v <= hi[j] else hi[j]
+    return u
+
+
+@njit(cache=True)
 def _finite(a):
     """Every value a number (np.all(np.isfinite(a)) without the temporary)."""
     for v in a:
@@ -155,15 +230,16 @@ def _finite(a):
 
 
 @njit(cache=True)
-def fly_case(law, P, A, S0, kind, VP, x0, lim, C, RC, n_frames, period_us, n_sub, outer_period,
+def fly_case(law, P, A, S0, kind, VP, x0, lim, finned, M, F, C, RC, n_frames, period_us, n_sub, outer_period,
              inner_period, thrust_max, torque_max, record,
              xi_col, xi_r_col, q_col, V_col, Om_col, thrust_col, torque_col, flags_col, diag_col):
     """Fly one case of n_frames state frames; returns (n, diverged), rows 0..n−1 of the columns
     filled when `record` (run_closed_loop's columns, in its order).
 
     law, P, A, S0: TRACKING or BASELINE, the controller's packed parameters, actuator model and
-    initial state; kind, VP, x0, lim: the vehicle's dynamics kind, packed parameters, initial
-    state and actuator limits (T, Γ1..3); C, RC: the packed current and circle; period_us,
+    initial state; kind, VP, x0: the vehicle's dynamics kind, packed parameters and initial
+    state; lim: a torque vehicle's actuator limits (T, Γ1..3); finned, M, F: a finned vehicle
+    instead, the packed channel map (SERVO rows) and actuator chain (FINNED); C, RC: the packed current and circle; period_us,
     n_sub: the state period and its RK4 steps; outer_period, inner_period: the loops' periods;
     thrust_max, torque_max: the controller's full scale the ActuatorFrame is normalised by."""
     x = x0.copy()
@@ -176,6 +252,7 @@ def fly_case(law, P, A, S0, kind, VP, x0, lim, C, RC, n_frames, period_us, n_sub
     outer_time = 0.0
     T_cmd, Od, Odd = 0.0, np.zeros(3), np.zeros(3)
     T, Gamma, flags = 0.0, np.zeros(3), np.zeros(4, dtype=np.int8)
+    act = np.zeros(F[_F.channel].shape[0])
     diag = np.zeros(N_DIAG)
     xi_r = np.zeros(3)
     answered = False
@@ -208,7 +285,7 @@ def fly_case(law, P, A, S0, kind, VP, x0, lim, C, RC, n_frames, period_us, n_sub
             if law == TRACKING:
                 T_cmd, Od, Odd, S, diag = _outer_packed(P, S, xi, R, V, Om, xi_r, v_r, a_r, j_r, dt)
             else:
-                T, Gamma, flags, S, diag, _ = _baseline_tick(P, A, S, xi, R, V, Om, xi_r, v_r, a_r, dt)
+                T, Gamma, flags, S, diag, act = _baseline_tick(P, A, S, xi, R, V, Om, xi_r, v_r, a_r, dt)
                 if not (math.isfinite(T) and _finite(Gamma)):
                     return k, True           # the controller failsafe
                 answered = True
@@ -221,8 +298,8 @@ def fly_case(law, P, A, S0, kind, VP, x0, lim, C, RC, n_frames, period_us, n_sub
             dt = inner_period if k == 0 else deadline - i_prev
             if law == TRACKING:
                 since_outer = max(0.0, t - outer_time)
-                T, Gamma, flags, S, finite, _ = _inner_packed(P, A, S, R, V, Om, T_cmd, Od + Odd * since_outer,
-                                                              Odd, dt, diag)
+                T, Gamma, flags, S, finite, act = _inner_packed(P, A, S, R, V, Om, T_cmd,
+                                                                Od + Odd * since_outer, Odd, dt, diag)
                 if not finite:
                     return k, True           # the controller failsafe
                 answered = True
@@ -240,7 +317,10 @@ def fly_case(law, P, A, S0, kind, VP, x0, lim, C, RC, n_frames, period_us, n_sub
             torque_col[k] = Gamma
             flags_col[k] = flags
             diag_col[k] = diag
-        u = _vehicle_input(T, Gamma, thrust_max, torque_max, lim)
+        if finned:
+            u = _finned_input(act, M, F)
+        else:
+            u = _vehicle_input(T, Gamma, thrust_max, torque_max, lim)
         x = integrator.integrate(kind, x, u, v_f, VP, dt_frame, n_sub)
         if not math.isfinite(x.sum()):
             return k + 1, True
@@ -255,11 +335,12 @@ def unsupported(controller, vehicle, reference: Reference, retargets=()) -> str 
         return f"the reference is a {type(reference).__name__}, not a circle"
     if type(controller) not in (TrackingController, BaselineController):
         return f"the controller is a {type(controller).__name__}"
-    if controller.actuators is not None:
-        return "the controller allocates to actuators"
     model = model_for(vehicle)
-    if not isinstance(model, VehicleModel):
-        return f"the vehicle's dynamics are {model.name!r}, not the paper's"
+    if isinstance(model, Remus100Model):
+        if controller.actuators is None:
+            return "a finned vehicle flown with torque actuators (no [actuators] in the configuration)"
+    elif not isinstance(model, VehicleModel):
+        return f"the vehicle's dynamics are {model.name!r}"
     return None
 
 
@@ -290,8 +371,15 @@ def run_compiled(params: Controller, vehicle, scenario: Scenario, duration: floa
             np.zeros((rows, 3)), np.zeros(rows), np.zeros((rows, 3)), np.zeros((rows, 4), dtype=np.int8),
             np.zeros((rows, N_DIAG)))
     torque_max = np.asarray(limits.torque_max, dtype=float)
+    finned = isinstance(model, Remus100Model)
+    if finned:
+        lim = np.zeros(4)
+        M, F = pack_channel_map(controller.actuators), pack_finned(controller.actuators, model)
+    else:
+        lim = np.array(model._limits)
+        M, F = np.zeros((0, SERVO.size)), np.zeros(FINNED.size)
     n, diverged = fly_case(law, controller._P, controller._A, controller.initial_state().x,
-                           integrator.KINDS[model.name], model._P, sim.x, np.array(model._limits), current,
+                           integrator.KINDS[model.name], model._P, sim.x, lim, finned, M, F, current,
                            pack_circle(reference), n, sim.period_us, sim.n_sub, rates.control_dt,
                            1.0 / rates.inner_hz, float(limits.thrust_max), torque_max, record, *cols)
     xi, xi_r, q, V, Om, thrust, torque, flags, diag = (c[:n] for c in cols)

@@ -2,8 +2,8 @@
 bit for bit: every column (ξ, ξ_r, q, V, Ω, commands, flags, diagnostics), the length and the
 `diverged` flag, and so the campaign metrics, on the paper scenario for every profile and on
 perturbed campaign cases (model error, currents constant and slowly varying, a heading offset
-beyond 120° so the turn leg and the join run, a rolled start), including runs that diverge.
-What it cannot fly falls back to the per-tick loop and says why."""
+beyond 120° so the turn leg and the join run, a rolled start), on REMUS 100 with its fins,
+including runs that diverge. What it cannot fly falls back to the per-tick loop and says why."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ import math
 import numpy as np
 import pytest
 
+from autopilot.config import load_autopilot_config
 from autopilot.config.profiles import make_controller
+from autopilot.vehicle_file import read_vehicle_file
 from autopilot.control.reference import CircleReference
 from auv_tools.offline.campaign import CampaignOptions, case_metrics, make_case
 from auv_tools.offline.closed_loop import RunRecord, run_closed_loop
@@ -70,6 +72,25 @@ def test_perturbed_campaign_cases_are_the_per_tick_record_bit_for_bit(profile, s
         assert np.nanmax(compiled.diag_column("join_offset")) > 1.0, "the turn leg and the join ran"
 
 
+REMUS = read_vehicle_file("remus100")
+REMUS_RATES = load_autopilot_config(REMUS.autopilot).rates
+
+
+@pytest.mark.parametrize("profile", ["tuned", "paper", "baseline"])
+def test_remus_100_with_its_fins_is_the_per_tick_record_bit_for_bit(profile):
+    """The allocation's actuator commands out on the channel map and back through the
+    vehicle's wiring: its scenario, and a perturbed campaign case of it."""
+    controller = make_controller(profile, REMUS.autopilot, REMUS.profiles)
+    scenario = load_scenario(REMUS.scenario)
+    per_tick, compiled = both(controller, load_vehicle("remus100"), scenario, rates=REMUS_RATES, name=profile)
+    assert len(compiled.t) == round(scenario.duration * REMUS_RATES.inner_hz) and not compiled.diverged
+    assert_same_record(per_tick, compiled)
+    assert case_metrics(per_tick) == case_metrics(compiled)
+    case = make_case(7312, 4, load_vehicle("remus100"), scenario, CampaignOptions(varying_current=True))
+    per_tick, compiled = both(controller, case.vehicle, case.scenario, duration=60.0, rates=REMUS_RATES)
+    assert_same_record(per_tick, compiled)
+
+
 def test_a_step_current_and_a_turned_circle_are_the_per_tick_record():
     scenario = dataclasses.replace(SCENARIO, current=StepCurrent(np.array([0.1, 0.0, 0.0]), step_time=30.0,
                                                                  step_velocity=np.array([-0.2, 0.3, 0.05])))
@@ -107,10 +128,9 @@ def test_what_it_cannot_fly_falls_back_and_says_why():
     assert why == "--per-tick" and len(run.t) == 100
     run, why = fly(controller, VEHICLE, SCENARIO, duration=1.0, retargets=[(0.5, CircleReference())])
     assert why == "a retarget mid-flight" and len(run.t) == 100
-    remus = load_vehicle("remus100")
-    _, why = fly(make_controller("tuned"), remus, load_scenario(SCENARIO_DIR / "remus100.toml"),
+    _, why = fly(make_controller("tuned"), load_vehicle("remus100"), load_scenario(SCENARIO_DIR / "remus100.toml"),
                  duration=0.1)
-    assert "remus100" in why
+    assert why.startswith("a finned vehicle flown with torque actuators"), why
 
     class Wobbly(Current):
         def velocity_at(self, t):
