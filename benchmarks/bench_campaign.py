@@ -1,7 +1,8 @@
 """Marginal CPU per 200 s campaign case: the compiled loop and the per-tick loop side by side,
 with the floors under them, in one run (docs/BENCHMARKS.md, "Campaigns").
 
-    .venv/bin/python benchmarks/bench_campaign.py [--cases 6] [--seed 7] [--profile tuned ...] [--cold]
+    .venv/bin/python benchmarks/bench_campaign.py [--cases 6] [--seed 7] [--profile tuned ...]
+        [--vehicle paper|remus100] [--cold]
 
 Per profile, after one warm-up case of each kind, the same cases of `--seed` (campaign
 defaults) run interleaved, each timed with time.process_time:
@@ -9,7 +10,8 @@ defaults) run interleaved, each timed with time.process_time:
     per-tick             campaign.case_run with --per-tick, + case_metrics (a campaign's row)
     compiled             campaign.case_run, + case_metrics
     compiled, no record  the compiled loop alone, nothing recorded, no metrics (plant + law)
-    plant alone          the case's 40 000 RK4 steps (200 s at 200 Hz) in one compiled call
+    plant alone          the case's RK4 steps (paper: 40 000, 200 s at 200 Hz) in one compiled
+                         call, actuators at rest
 
 Medians with min–max. `--cold` also times the first compiled case of a fresh process on an
 empty numba cache (what a fresh clone's first campaign case costs, compile included).
@@ -28,7 +30,9 @@ import time
 
 import numpy as np
 
+from autopilot.config import load_autopilot_config
 from autopilot.config.profiles import make_controller
+from autopilot.vehicle_file import read_vehicle_file
 from auv_tools.offline.campaign import CampaignOptions, _base, case_metrics, case_run, make_case
 from auv_tools.offline.compiled_loop import run_compiled
 from simulator import integrator
@@ -45,21 +49,24 @@ def _plant_alone(case, physics_hz: float) -> None:
     model = model_for(case.vehicle)
     x = case.scenario.initial_state(model)
     steps = int(round(case.scenario.duration * physics_hz))
-    integrator.integrate(integrator.KINDS[model.name], x, np.array([50.0, 0.0, 0.0, 1.0]),
+    integrator.integrate(integrator.KINDS[model.name], x, model.zero_input(),
                          np.asarray(case.scenario.current.velocity_at(0.0), dtype=float), model._P,
                          case.scenario.duration, steps)
 
 
-def measure(profile: str, seed: int, n_cases: int) -> dict[str, list[float]]:
-    options = CampaignOptions()
+def measure(profile: str, seed: int, n_cases: int, vehicle_name: str) -> dict[str, list[float]]:
+    spec = read_vehicle_file(vehicle_name)
+    options = CampaignOptions(vehicle=str(spec.file), scenario=str(spec.scenario), config=str(spec.autopilot),
+                              profile_dir=str(spec.profiles))
     per_tick = dataclasses.replace(options, per_tick=True)
     vehicle, scenario = _base(options.vehicle, options.scenario)
-    controller = make_controller(profile)
+    controller = make_controller(profile, options.config, options.profile_dir)
+    rates = load_autopilot_config(options.config).rates
     kinds = {
         "per-tick": lambda i: case_metrics(case_run(profile, seed, i, per_tick)[1]),
         "compiled": lambda i: case_metrics(case_run(profile, seed, i, options)[1]),
         "compiled, no record": lambda i: run_compiled(controller, *_vs(seed, i, vehicle, scenario, options),
-                                                      record=False),
+                                                      rates=rates, record=False),
         "plant alone": lambda i: _plant_alone(make_case(seed, i, vehicle, scenario, options), options.physics_hz),
     }
     for run in kinds.values():
@@ -93,13 +100,15 @@ def main() -> None:
     ap.add_argument("--cases", type=int, default=6, help="timed cases per profile (after one warm-up)")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--profile", action="append", help="profile, repeatable (default: tuned, paper, baseline)")
+    ap.add_argument("--vehicle", default="paper", help="vehicle name or file (default paper; remus100)")
     ap.add_argument("--cold", action="store_true", help="also time a cold-cache first case")
     args = ap.parse_args()
-    print(f"load {os.getloadavg()[0]:.1f}; CPU s per 200 s case, median (min–max) of {args.cases} cases, seed {args.seed}")
+    print(f"load {os.getloadavg()[0]:.1f}; {args.vehicle}: CPU s per case, median (min–max) of {args.cases} cases, "
+          f"seed {args.seed}")
     print(f"| profile | per-tick | compiled | ratio | compiled, no record | plant alone |")
     print("|---|---|---|---|---|---|")
     for profile in args.profile or ["tuned", "paper", "baseline"]:
-        t = measure(profile, args.seed, args.cases)
+        t = measure(profile, args.seed, args.cases, args.vehicle)
         med = {k: statistics.median(v) for k, v in t.items()}
         cell = {k: f"{med[k]:.3f} s ({min(v):.3f}–{max(v):.3f})" for k, v in t.items()}
         print(f"| {profile} | {cell['per-tick']} | {cell['compiled']} | ×{med['per-tick'] / med['compiled']:.1f} "
