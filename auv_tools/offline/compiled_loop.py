@@ -124,6 +124,7 @@ def pack_channel_map(actuators: Actuators) -> np.ndarray:
 
 
 def pack_finned(actuators: Actuators, model: Remus100Model) -> np.ndarray:
+    """The packed FINNED chain of the autopilot's `actuators` and the vehicle `model`."""
     return FINNED.pack({"full_scale": actuators._full_scale, "channel": model._channels.astype(float),
                         "scale": model._scale, "lo": model._lo, "hi": model._hi})
 
