@@ -1,0 +1,153 @@
+"""The floor of any two-process lockstep on this machine (docs/BENCHMARKS.md, "Lockstep speed").
+
+A bare ping-pong between two processes on loopback UDP with nothing else in it: this process
+packs an ODOMETRY (pymavlink) and sends it; a child parses it, packs a HIL_ACTUATOR_CONTROLS
+carrying the same time_usec and sends it back; this process parses the answer. Back to back,
+`--count` round trips after a warm-up; p50 / p99 of the round trip, and the speed-up a lockstep
+at `--rate` Hz could reach if it cost nothing else (period / p50).
+
+- blocking: both ends sleep in recv (the default of auv-sim run and auv-autopilot);
+- busy: both sockets non-blocking, polled in a spin (one core each, --busy-poll).
+
+    .venv/bin/python benchmarks/bench_floor.py                 # 3000 round trips per mode
+    .venv/bin/python benchmarks/bench_floor.py --count 500 --mode busy
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from autopilot.mav import mavlink2
+
+MODES = ("blocking", "busy")
+NAN21 = [float("nan")] + [0.0] * 20
+ZERO12 = [0.0] * 12
+
+
+def _recv(sock: socket.socket, busy: bool) -> bytes:
+    if not busy:
+        return sock.recv(2048)
+    while True:
+        try:
+            return sock.recv(2048)
+        except BlockingIOError:
+            pass
+
+
+def _codec(component: int) -> mavlink2.MAVLink:
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=component)
+    mav.robust_parsing = True
+    return mav
+
+
+def echo(port: int, mode: str) -> int:
+    """Child: answer every ODOMETRY on 127.0.0.1:`port` with a HIL_ACTUATOR_CONTROLS, until a
+    datagram of one byte."""
+    busy = mode == "busy"
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", port))
+    sock.setblocking(not busy)
+    mav = _codec(mavlink2.MAV_COMP_ID_AUTOPILOT1)
+    controls = [0.5, 0.1, -0.1, 0.0] + ZERO12
+    while True:
+        if busy:
+            while True:
+                try:
+                    data, peer = sock.recvfrom(2048)
+                    break
+                except BlockingIOError:
+                    pass
+        else:
+            data, peer = sock.recvfrom(2048)
+        if len(data) == 1:
+            return 0
+        for m in mav.parse_buffer(data) or ():
+            if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_ODOMETRY:
+                out = mav.hil_actuator_controls_encode(m.time_usec, controls, mavlink2.MAV_MODE_FLAG_SAFETY_ARMED,
+                                                       mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+                sock.sendto(out.pack(mav), peer)
+
+
+def ping_pong(mode: str, count: int, warm_up: int = 300) -> np.ndarray:
+    """Round trips (s) of `count` ODOMETRY → HIL_ACTUATOR_CONTROLS exchanges with a child."""
+    busy = mode == "busy"
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    child = subprocess.Popen([sys.executable, __file__, "_echo", str(port), mode])
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.connect(("127.0.0.1", port))
+    mav = _codec(mavlink2.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY)
+    q = [1.0, 0.0, 0.0, 0.0]
+    try:
+        sock.settimeout(0.05)
+        deadline = time.monotonic() + 30.0
+        while True:                         # until the child is up and answering
+            sock.send(_odometry(mav, 0, q))
+            try:
+                sock.recv(2048)
+                break
+            except (TimeoutError, ConnectionRefusedError):
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the echo process did not answer within 30 s") from None
+        sock.settimeout(None)
+        sock.setblocking(not busy)
+        samples = np.empty(count)
+        for k in range(-warm_up, count):
+            t0 = time.perf_counter()
+            sock.send(_odometry(mav, k + warm_up + 1, q))
+            while True:
+                msgs = mav.parse_buffer(_recv(sock, busy)) or ()
+                if any(m.get_msgId() == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS and
+                       m.time_usec == k + warm_up + 1 for m in msgs):
+                    break
+            if k >= 0:
+                samples[k] = time.perf_counter() - t0
+        return samples
+    finally:
+        sock.setblocking(True)
+        sock.send(b"\0")
+        sock.close()
+        try:
+            child.wait(5.0)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+
+
+def _odometry(mav, time_usec: int, q) -> bytes:
+    return mav.odometry_encode(time_usec, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD,
+                               1.0, 2.0, 3.0, q, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0, NAN21, NAN21, 7, 0xF0,
+                               100).pack(mav)
+
+
+def floor(mode: str, count: int, rate: float = 100.0) -> dict:
+    """p50 / p99 (µs) of the ping-pong and the speed-up it allows at `rate` Hz."""
+    rt = ping_pong(mode, count) * 1e6
+    p50, p99 = np.percentile(rt, [50, 99])
+    return {"mode": mode, "p50_us": float(p50), "p99_us": float(p99), "ratio": 1e6 / rate / float(p50)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--count", type=int, default=3000, help="round trips per mode (default 3000)")
+    ap.add_argument("--mode", choices=MODES, action="append", help="blocking, busy (default both)")
+    ap.add_argument("--rate", type=float, default=100.0, help="lockstep rate the speed-up is given for (Hz)")
+    args = ap.parse_args(argv)
+    print("| floor | round trips | p50 µs | p99 µs | lockstep ceiling at %g Hz |\n|---|---|---|---|---|" % args.rate)
+    for mode in args.mode or MODES:
+        r = floor(mode, args.count, args.rate)
+        print(f"| {mode} | {args.count} | {r['p50_us']:.0f} | {r['p99_us']:.0f} | ×{r['ratio']:.0f} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 4 and sys.argv[1] == "_echo":
+        raise SystemExit(echo(int(sys.argv[2]), sys.argv[3]))
+    raise SystemExit(main())
