@@ -5,9 +5,10 @@ The autopilot (AutopilotApp: vehicle link, state input, supervisor, lockstep sch
 loops, tick log) and the simulator (SimulatedVehicle behind its transport) exchange frames over a
 real loopback link in this one process, so there is no wake-up of another process in the
 figures: the per-step time is the CPU both ends spend on a step. Each part is timed inclusive
-(a part that calls another includes it) by wrapping the method on its object; µs per step are
-medians over blocks of 200 steps after a warm-up, and "whole step" is timed without the
-wrappers (they add ~0.3 µs per call).
+(a part that calls another includes it) by wrapping the method on its object, after a
+warm-up; "whole step" is timed without the
+wrappers (they add ~0.3 µs per call). Figures are the least over blocks of 100 steps: on a
+shared machine the other blocks include other processes' time.
 
     .venv/bin/python benchmarks/bench_step.py                      # both links, 4000 steps each
     .venv/bin/python benchmarks/bench_step.py --transport mavlink --steps 2000
@@ -17,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import select
-import statistics
 import tempfile
 import time
 from collections import defaultdict
@@ -35,7 +35,7 @@ from simulator.dynamics import load_model
 from simulator.scenario import load_scenario
 from simulator.simulated_vehicle import SimulatedVehicle
 
-BLOCK = 200
+BLOCK = 100
 
 
 class Timers:
@@ -69,7 +69,7 @@ class Timers:
             self.total[name] = 0.0
 
     def medians(self) -> dict[str, float]:
-        return {name: statistics.median(self.blocks[name]) for name in self.order}
+        return {name: min(self.blocks[name]) for name in self.order}
 
 
 class Pair:
@@ -169,7 +169,7 @@ def run(transport: str, steps: int, out: Path) -> tuple[float, dict[str, float]]
             for _ in range(BLOCK):
                 pair.step()
             timers.end_block(BLOCK)
-        return statistics.median(whole), timers.medians()
+        return min(whole), timers.medians()
     finally:
         pair.close()
 

@@ -71,12 +71,12 @@ class ControlLoops:
         row[_R.flags] = r.command.flags
         row[_R.active] = float(self.core.active)
         row[_R.failsafe] = FAILSAFE_CODES[self.supervisor.failsafe_name]
-        stats = self.scheduler.stats()[1]
+        overruns, missed = self.scheduler.counters(1)
         # work is wall time on either clock: in lockstep the vehicle clock stands still meanwhile
         row[_R.work_us] = (time.perf_counter() - self._work_start) * 1e6 if self._work_start is not None else 0.0
         row[_R.late_us] = (tick.now - tick.deadline) * 1e6
-        row[_R.overruns] = stats.overruns
-        row[_R.missed] = stats.missed
+        row[_R.overruns] = overruns
+        row[_R.missed] = missed
         c = self.link.state_input.counters
         row[_R.frames] = (c.lost, c.duplicate, c.out_of_order, c.invalid, c.future, self.link.stats.get("malformed", 0))
         row[_R.diag] = r.diag.values if r.diag is not None else np.nan

@@ -35,6 +35,7 @@ import asyncio
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -45,9 +46,9 @@ HISTORY = 8192            # ticks of lateness / work time kept for the statistic
 _EPS = 1e-9               # s: lockstep deadlines within this of a frame time count as reached
 
 
-@dataclass(frozen=True)
-class Tick:
-    """What a callback is told: the deadline it serves and the time step since the last."""
+class Tick(NamedTuple):
+    """What a callback is told: the deadline it serves and the time step since the last (a
+    NamedTuple: one is made per tick, and a frozen dataclass costs several times as much)."""
 
     index: int        # k of the deadline d_k
     deadline: float   # s, d_k on the scheduler's clock
@@ -140,6 +141,12 @@ class _Scheduler:
 
     def stats(self) -> tuple[LoopStats, ...]:
         return tuple(loop.stats() for loop in self._loops)
+
+    def counters(self, index: int) -> tuple[int, int]:
+        """(overruns, missed) of the `index`-th loop added: what a per-tick log row needs,
+        without the percentiles of stats()."""
+        loop = self._loops[index]
+        return loop.overruns, loop.missed
 
     def stop(self) -> None:
         """Make run() return after the tick in progress."""

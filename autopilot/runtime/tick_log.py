@@ -53,7 +53,7 @@ class TickLogWriter:
         self._f = open(self.path, "wb")
         header = {"columns": [c for c, _ in COLUMNS], "units": [u for _, u in COLUMNS], "meta": meta}
         self._f.write(MAGIC + json.dumps(header).encode() + b"\n")
-        self._row = np.zeros(ROW.size)
+        self._row = np.zeros(ROW.size, dtype="<f8")   # the file's layout: written as it is
         self._n = 0
         self._flush_every = flush_every
 
@@ -63,7 +63,7 @@ class TickLogWriter:
         return self._row
 
     def commit(self) -> None:
-        self._f.write(self._row.astype("<f8").tobytes())
+        self._f.write(self._row)
         self._n += 1
         if self._n % self._flush_every == 0:
             self._f.flush()

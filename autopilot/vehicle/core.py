@@ -63,6 +63,7 @@ class ControlCore:
         self._ref: ReferenceSample | None = None
         self._held: ActuatorCommand | None = None     # single-rate controllers: step()'s command
         self.last_result: TickResult | None = None
+        self._measured: tuple[StateFrame, Measurement] | None = None   # the outer and inner tick of a frame share one
         self.reference_epoch = 0     # counts the references flown: +1 at each retarget and reset
 
     @property
@@ -135,6 +136,13 @@ class ControlCore:
         return Measurement(np.asarray(frame.xi, dtype=float), quat_to_rot(np.asarray(frame.q, dtype=float)),
                            np.asarray(frame.V, dtype=float), np.asarray(frame.Omega, dtype=float))
 
+    def _measurement(self, frame: StateFrame) -> Measurement:
+        """The frame's Measurement, made once however many loops tick on the frame."""
+        m = self._measured
+        if m is None or m[0] is not frame:
+            m = self._measured = (frame, self.measurement(frame))
+        return m[1]
+
     def _reference_at(self, t: float) -> ReferenceSample:
         if self.time_origin is None:
             self.time_origin = t
@@ -146,11 +154,11 @@ class ControlCore:
             return None
         ref = self._reference_at(frame.time_usec * 1e-6)
         if self.multirate:
-            self._setpoint, self.state, self._diag = self.controller.outer(self.state, self.measurement(frame),
+            self._setpoint, self.state, self._diag = self.controller.outer(self.state, self._measurement(frame),
                                                                            ref, dt)
         else:
             try:
-                self._held, self.state, self._diag = self.controller.step(self.state, self.measurement(frame),
+                self._held, self.state, self._diag = self.controller.step(self.state, self._measurement(frame),
                                                                           ref, dt)
             except FloatingPointError:
                 self.failsafe = Failsafe.CONTROLLER
@@ -169,7 +177,7 @@ class ControlCore:
         if not self.active or self._setpoint is None:
             return self.zero(frame)
         try:
-            command, self.state = self.controller.inner(self.state, self.measurement(frame), self._setpoint,
+            command, self.state = self.controller.inner(self.state, self._measurement(frame), self._setpoint,
                                                         dt, self._diag, since_outer)
         except FloatingPointError:
             self.failsafe = Failsafe.CONTROLLER

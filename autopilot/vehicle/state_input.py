@@ -35,6 +35,16 @@ QUAT_TOLERANCE = 1e-3
 RESYNC_FRAMES = 3           # consistent future frames in a row that move the reference forward
 
 
+def _finite(*vectors) -> bool:
+    """Whether every value of the vectors is finite: scalar checks over Python floats, a few
+    times cheaper per frame than concatenating into one array for np.isfinite."""
+    isfinite = math.isfinite
+    for v in vectors:
+        if not all(map(isfinite, v.tolist() if isinstance(v, np.ndarray) else v)):
+            return False
+    return True
+
+
 class Verdict(enum.Enum):
     ACCEPTED = "accepted"
     NEW_EPOCH = "new_epoch"       # accepted, and the first of a new vehicle epoch
@@ -75,8 +85,7 @@ class StateInput:
         """(verdict, the frame to use: renormalised quaternion) — None when dropped. `now`: wall
         time (s) of arrival, for the real-time future check."""
         q = np.asarray(frame.q, dtype=float)
-        values = np.concatenate([frame.xi, q, frame.V, frame.Omega])
-        if not np.all(np.isfinite(values)):
+        if not _finite(frame.xi, q, frame.V, frame.Omega):
             self.counters.invalid += 1
             return Verdict.INVALID, None
         with np.errstate(over="ignore"):        # |q| of 1e308 is inf: invalid, no warning
