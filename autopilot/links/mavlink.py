@@ -27,7 +27,9 @@ import errno
 import math
 import select
 import socket
+import struct
 import time
+from typing import NamedTuple
 
 
 import numpy as np
@@ -48,6 +50,64 @@ _READ_SIZE = 65536
 HEARTBEAT_INTERVAL = 1.0  # s, autopilot end only
 
 STAT_KEYS = ("tx", "rx", "malformed", "foreign", "invalid", "ignored", "send_errors")
+
+# The two vehicle-bus messages' payloads (MAVLink 2 wire order, fields sorted by size), packed
+# and unpacked by precompiled structs: pymavlink's generic per-field path costs tens of µs per
+# frame. Framing (parse_char), CRC and header stay pymavlink's.
+_ODOMETRY = mavlink2.MAVLink_odometry_message
+_HIL = mavlink2.MAVLink_hil_actuator_controls_message
+_ODOMETRY_HEAD = struct.Struct("<Q13f")   # time_usec, x y z, q[4], vx vy vz, roll/pitch/yawspeed
+_ODOMETRY_TAIL = struct.Struct("<4Bb")    # frame_id, child_frame_id, reset_counter, estimator_type, quality
+_ODOMETRY_TAIL_AT = _ODOMETRY_HEAD.size + 42 * 4          # after the two 21-float covariances
+_ODOMETRY_COVARIANCES = struct.pack("<42f", *_NAN21, *_NAN21)
+_HIL_PAYLOAD = struct.Struct("<QQ16fB")   # time_usec, flags, controls[16], mode
+assert _ODOMETRY_TAIL_AT + _ODOMETRY_TAIL.size == _ODOMETRY.unpacker.size
+assert _HIL_PAYLOAD.format == _HIL.unpacker.format
+# One message object per kind, whose pymavlink framing (_pack: header, CRC, trailing-zero trim)
+# frames each payload; _pack returns the bytes at once, so sharing them costs nothing.
+_ODOMETRY_OUT = _ODOMETRY(0, 0, 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                          _NAN21, _NAN21, 0, 0, 0)
+_HIL_OUT = _HIL(0, [0.0] * 16, 0, 0)
+
+
+class _Wanted(NamedTuple):
+    """A frame of the message this end takes, checked by pymavlink's framing and CRC, its
+    payload zero-padded to full length (MAVLink 2 trims trailing zeros)."""
+
+    src: int           # system id of the sender
+    payload: bytes
+
+
+class _BusCodec(mavlink2.MAVLink):
+    """pymavlink's MAVLink 2 codec; an unsigned frame of `want` (ODOMETRY or HIL_ACTUATOR_CONTROLS)
+    comes out of parse_buffer as a _Wanted (its CRC checked here with pymavlink's x25crc and CRC
+    extra), everything else as pymavlink's own message objects."""
+
+    def __init__(self, file, want: int, **kwargs):
+        super().__init__(file, **kwargs)
+        msgtype = mavlink2.mavlink_map[want]
+        self._want = want
+        self._want_size = msgtype.unpacker.size
+        self._want_crc_extra = bytes((msgtype.crc_extra,))
+
+    def decode(self, msgbuf: bytearray):
+        if (msgbuf[0] != mavlink2.PROTOCOL_MARKER_V2 or msgbuf[2] != 0 or self.signing.secret_key is not None
+                or (msgbuf[7] | msgbuf[8] << 8 | msgbuf[9] << 16) != self._want or len(msgbuf) != msgbuf[1] + 12):
+            return super().decode(msgbuf)
+        crc = mavlink2.x25crc(msgbuf[1:-2])
+        crc.accumulate(self._want_crc_extra)
+        if crc.crc != (msgbuf[-2] | msgbuf[-1] << 8) and not mavlink2.MAVLINK_IGNORE_CRC:
+            raise mavlink2.MAVError(f"invalid MAVLink CRC in msgID {self._want}")
+        payload = bytes(msgbuf[10:-2])
+        size = self._want_size
+        if len(payload) != size:
+            payload = (payload + bytes(size))[:size]
+        return _Wanted(msgbuf[5], payload)
+
+def _floats(v) -> list:
+    """A vector's values as Python floats (what struct packs fastest)."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
+
 
 class LinkError(OSError):
     """The link could not be opened; the message names the URL (and port when it is taken)."""
@@ -97,15 +157,15 @@ class MavlinkTransport(Transport):
             if exc.errno == errno.EADDRINUSE:
                 raise LinkError(exc.errno, f"{url}: port is already in use") from None
             raise LinkError(exc.errno, f"{url}: cannot open link ({exc.strerror or exc})") from None
+        self._want = mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS if role == "vehicle" \
+            else mavlink2.MAVLINK_MSG_ID_ODOMETRY
         # A MAVLink 2 codec of our own (pymavlink's), whatever dialect mavutil was imported with elsewhere.
-        self._mav = mavlink2.MAVLink(self._conn, srcSystem=vehicle_id, srcComponent=component)
+        self._mav = _BusCodec(self._conn, self._want, srcSystem=vehicle_id, srcComponent=component)
         self._mav.robust_parsing = True
         self._component = component
         self._datagrams = isinstance(self._conn, mavutil.mavudp)
         self._pending: list = []
         self._closed = False
-        self._want = mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS if role == "vehicle" \
-            else mavlink2.MAVLINK_MSG_ID_ODOMETRY
         self._heartbeat_due = time.monotonic() if role == "autopilot" else math.inf
         self._faults = FaultyWire(faults, self._write, self.stats) if faults is not None and faults.active else None
         self._heartbeat()
@@ -145,29 +205,23 @@ class MavlinkTransport(Transport):
             self._write(buf)
 
     def encode_state(self, f: StateFrame) -> bytes:
-        """StateFrame → ODOMETRY bytes (pymavlink packs; floats narrow to float32 on the wire)."""
-        xi, q, V, W = f.xi, f.q, f.V, f.Omega
-        msg = self._mav.odometry_encode(
-            int(f.time_usec), mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD,
-            float(xi[0]), float(xi[1]), float(xi[2]), [float(v) for v in q],
-            float(V[0]), float(V[1]), float(V[2]), float(W[0]), float(W[1]), float(W[2]),
-            _NAN21, _NAN21, int(f.epoch) & 0xFF,
+        """StateFrame → ODOMETRY bytes (floats narrow to float32 on the wire)."""
+        payload = _ODOMETRY_HEAD.pack(int(f.time_usec), *_floats(f.xi), *_floats(f.q), *_floats(f.V),
+                                      *_floats(f.Omega)) + _ODOMETRY_COVARIANCES + _ODOMETRY_TAIL.pack(
+            mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD, int(f.epoch) & 0xFF,
             ESTIMATOR_TYPE_SIM_LOCKSTEP if f.lockstep else ESTIMATOR_TYPE_REALTIME, 100)
-        return msg.pack(self._mav)
+        return _ODOMETRY_OUT._pack(self._mav, _ODOMETRY.crc_extra, payload)
 
     def encode_actuators(self, f: ActuatorFrame) -> bytes:
         """ActuatorFrame → HIL_ACTUATOR_CONTROLS bytes. The lockstep flag echoes the state
         frame being answered; the autopilot end remembers it from the last ODOMETRY."""
         if f.outputs is None:       # a torque vehicle: (T, Γ) on channels 0–3
-            tq = f.torque
-            controls = [float(f.thrust), float(tq[0]), float(tq[1]), float(tq[2])] + _ZERO12
+            controls = (float(f.thrust), *_floats(f.torque), *_ZERO12)
         else:                       # a finned vehicle: its output channels (docs/sim-link.md)
-            controls = [float(c) for c in f.channels]
-        msg = self._mav.hil_actuator_controls_encode(
-            int(f.time_usec), controls,
-            mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if f.armed else 0,
-            HIL_FLAG_LOCKSTEP if self._peer_lockstep else 0)
-        return msg.pack(self._mav)
+            controls = f.channels.tolist()
+        payload = _HIL_PAYLOAD.pack(int(f.time_usec), HIL_FLAG_LOCKSTEP if self._peer_lockstep else 0, *controls,
+                                    mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if f.armed else 0)
+        return _HIL_OUT._pack(self._mav, _HIL.crc_extra, payload)
 
     _peer_lockstep = False
 
@@ -228,17 +282,27 @@ class MavlinkTransport(Transport):
         return True
 
     def _decode(self, msg) -> StateFrame | ActuatorFrame | None:
-        """A parsed pymavlink message → frame, or None (counted in stats)."""
-        if msg.get_msgId() < 0:  # BAD_DATA: CRC or length error, bad signature
-            self.stats["malformed"] += 1
-            return None
-        if msg.get_srcSystem() != self.vehicle_id:
-            self.stats["foreign"] += 1
-            return None
-        if msg.get_msgId() != self._want:
-            self.stats["ignored"] += 1
-            return None
-        frame = self._to_state(msg) if self.role == "autopilot" else self._to_actuators(msg)
+        """A parsed message → frame, or None (counted in stats)."""
+        if type(msg) is _Wanted:
+            if msg.src != self.vehicle_id:
+                self.stats["foreign"] += 1
+                return None
+            if self.role == "autopilot":
+                p = msg.payload
+                frame = self._state_from(_ODOMETRY_HEAD.unpack_from(p), _ODOMETRY_TAIL.unpack_from(p, _ODOMETRY_TAIL_AT))
+            else:
+                frame = self._actuators_from(_HIL_PAYLOAD.unpack(msg.payload))
+        else:
+            if msg.get_msgId() < 0:  # BAD_DATA: CRC or length error, bad signature
+                self.stats["malformed"] += 1
+                return None
+            if msg.get_srcSystem() != self.vehicle_id:
+                self.stats["foreign"] += 1
+                return None
+            if msg.get_msgId() != self._want:
+                self.stats["ignored"] += 1
+                return None
+            frame = self._to_state(msg) if self.role == "autopilot" else self._to_actuators(msg)
         if frame is None:
             self.stats["invalid"] += 1
         else:
@@ -246,32 +310,41 @@ class MavlinkTransport(Transport):
         return frame
 
     def _to_state(self, m) -> StateFrame | None:
-        """ODOMETRY → StateFrame; None if its frames or values are wrong."""
-        if m.frame_id != mavlink2.MAV_FRAME_LOCAL_NED or m.child_frame_id != mavlink2.MAV_FRAME_BODY_FRD:
+        """A pymavlink ODOMETRY message (a signed frame) → StateFrame, as _state_from."""
+        return self._state_from((m.time_usec, m.x, m.y, m.z, *m.q, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed,
+                                 m.yawspeed), (m.frame_id, m.child_frame_id, m.reset_counter, m.estimator_type))
+
+    def _to_actuators(self, m) -> ActuatorFrame | None:
+        """A pymavlink HIL_ACTUATOR_CONTROLS message (a signed frame) → ActuatorFrame, as _actuators_from."""
+        return self._actuators_from((m.time_usec, m.flags, *m.controls, m.mode))
+
+    def _state_from(self, head: tuple, tail: tuple) -> StateFrame | None:
+        """ODOMETRY (head: time_usec and the 13 state values, tail: frame_id, child_frame_id,
+        reset_counter, estimator_type) → StateFrame; None if its frames or values are wrong."""
+        if tail[0] != mavlink2.MAV_FRAME_LOCAL_NED or tail[1] != mavlink2.MAV_FRAME_BODY_FRD:
             return None
-        values = (m.x, m.y, m.z, *m.q, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed)
-        for v in values:
-            if not math.isfinite(v):
-                return None
+        values = head[1:14]
+        if not all(map(math.isfinite, values)):
+            return None
         a = np.array(values)
         nq = math.sqrt(float(a[3:7] @ a[3:7]))
         if not 0.9 < nq < 1.1:  # float32 rounding leaves |q| within 1e-6 of 1
             return None
-        lockstep = m.estimator_type == ESTIMATOR_TYPE_SIM_LOCKSTEP
+        lockstep = tail[3] == ESTIMATOR_TYPE_SIM_LOCKSTEP
         self._peer_lockstep = lockstep
         a[3:7] /= nq
-        return StateFrame(time_usec=m.time_usec, epoch=m.reset_counter, xi=a[0:3], q=a[3:7], V=a[7:10],
+        return StateFrame(time_usec=head[0], epoch=tail[2], xi=a[0:3], q=a[3:7], V=a[7:10],
                           Omega=a[10:13], lockstep=lockstep)
 
-    def _to_actuators(self, m) -> ActuatorFrame | None:
-        """HIL_ACTUATOR_CONTROLS → ActuatorFrame (thrust and torque from channels 0–3, every
-        channel in `outputs`: the vehicle reads what its actuators take); None if non-finite."""
-        controls = m.controls
-        if not all(math.isfinite(c) for c in controls):
+    def _actuators_from(self, v: tuple) -> ActuatorFrame | None:
+        """HIL_ACTUATOR_CONTROLS (time_usec, flags, controls[16], mode) → ActuatorFrame (thrust
+        and torque from channels 0–3, every channel in `outputs`: the vehicle reads what its
+        actuators take); None if non-finite."""
+        controls = v[2:18]
+        if not all(map(math.isfinite, controls)):
             return None
-        c0, c1, c2, c3 = controls[0:4]
-        return ActuatorFrame(time_usec=m.time_usec, thrust=c0, torque=np.array((c1, c2, c3)),
-                             armed=bool(m.mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED),
+        return ActuatorFrame(time_usec=v[0], thrust=controls[0], torque=np.array(controls[1:4]),
+                             armed=bool(v[18] & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED),
                              outputs=np.array(controls, dtype=float))
 
     def close(self) -> None:
