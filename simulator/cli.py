@@ -78,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="zenoh: Zenoh's own configuration file (JSON5) for authentication (user/password, TLS) "
                           "under our session; see docs/zenoh-link.md, \"Authentication\"")
     run.add_argument("--lockstep", action="store_true", help="advance only when the answer to the last state arrives")
+    run.add_argument("--busy-poll", action="store_true",
+                     help="wait for setpoints by polling the link in a spin instead of sleeping: the fastest "
+                          "lockstep, at the cost of one core kept busy (with auv-autopilot --busy-poll)")
     run.add_argument("--speed", type=speed_factor, default=None, metavar="FACTOR|max",
                      help="simulated seconds per wall second (default: max with --lockstep, 1 otherwise)")
     run.add_argument("--rate", type=positive_float, default=100.0, metavar="HZ",
@@ -152,7 +155,7 @@ def cmd_run(args) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     sitl = Sitl(model, scenario, transport, config)
-    mode = "lockstep" if config.lockstep else "real time"
+    mode = ("lockstep" if config.lockstep else "real time") + (", busy-polled" if args.busy_poll else "")
     pace = "max" if config.speed is None else f"x{config.speed:g}"
     print(f"auv-sim: vehicle {args.vehicle_id} ({model.name}) on {args.transport} {args.link}, {mode}, speed {pace}, "
           f"{config.rate_hz:g} Hz state, physics {config.physics_hz:g} Hz, epoch {sitl.epoch}, "
@@ -177,7 +180,7 @@ def _open(args):
 
     try:
         return open_transport(args.transport, args.link, "vehicle", vehicle_id=args.vehicle_id, faults=args.faults,
-                              zenoh_config=args.zenoh_config)
+                              zenoh_config=args.zenoh_config, busy_poll=args.busy_poll)
     except ImportError as exc:
         print(f"auv-sim run: the {args.transport} transport is not available ({exc})", file=sys.stderr)
     except OSError as exc:

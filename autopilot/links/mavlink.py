@@ -139,7 +139,10 @@ class MavlinkTransport(Transport):
     tcpin:, or a serial device). With udpin the other side must speak first; the autopilot
     role therefore sends one HEARTBEAT on opening so a udpin vehicle learns its address."""
 
-    def __init__(self, url: str, role: str, vehicle_id: int = 1, faults: FaultSpec | None = None):
+    def __init__(self, url: str, role: str, vehicle_id: int = 1, faults: FaultSpec | None = None,
+                 busy_poll: bool = False):
+        """`busy_poll`: recv waits by polling the non-blocking socket in a spin (one core) instead
+        of sleeping in select: no wake-up latency, for the fastest lockstep."""
         if role not in ("vehicle", "autopilot"):
             raise ValueError(f"role must be 'vehicle' or 'autopilot', got {role!r}")
         if not 1 <= vehicle_id <= 255:
@@ -147,6 +150,7 @@ class MavlinkTransport(Transport):
         self.url = url
         self.role = role
         self.vehicle_id = vehicle_id
+        self.busy_poll = busy_poll
         self.stats = {key: 0 for key in STAT_KEYS}
         component = VEHICLE_COMPONENT if role == "vehicle" else AUTOPILOT_COMPONENT
         _check_port_free(url)
@@ -250,6 +254,8 @@ class MavlinkTransport(Transport):
             if remaining <= 0.0:
                 return None
             self._heartbeat()
+            if self.busy_poll:
+                continue
             try:
                 ready, _, _ = select.select([self._conn.fd], [], [],
                                             min(remaining, max(0.0, self._heartbeat_due - time.monotonic())))

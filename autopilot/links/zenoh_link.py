@@ -240,7 +240,10 @@ class ZenohTransport(Transport):
     """One end of the vehicle bus over Zenoh; `role` is "vehicle" or "autopilot"."""
 
     def __init__(self, url: str, role: str, vehicle_id: int = 1, faults: FaultSpec | None = None,
-                 zenoh_config: str | os.PathLike | None = None):
+                 zenoh_config: str | os.PathLike | None = None, busy_poll: bool = False):
+        """`busy_poll`: samples wait in Zenoh's own ring channel and recv takes them from there
+        in a spin (one core): no Python callback on Zenoh's thread, no wake-up through the
+        socket pair; fileno() is then None (nothing to watch)."""
         if role not in ("vehicle", "autopilot"):
             raise ValueError(f"Zenoh link role must be 'vehicle' or 'autopilot', not {role!r}")
         if not isinstance(vehicle_id, int) or vehicle_id < 0:
@@ -279,7 +282,11 @@ class ZenohTransport(Transport):
             raise OSError(f"could not open the Zenoh {role} link on {url}: {e}") from e
         self._publisher = self._session.declare_publisher(
             pub_key, express=True, congestion_control=zenoh.CongestionControl.BLOCK)
-        self._subscriber = self._session.declare_subscriber(sub_key, self._on_sample)
+        self.busy_poll = busy_poll
+        if busy_poll:
+            self._subscriber = self._session.declare_subscriber(sub_key, zenoh.handlers.RingChannel(QUEUE_LENGTH))
+        else:
+            self._subscriber = self._session.declare_subscriber(sub_key, self._on_sample)
         self._faults = FaultyWire(faults, self._put, self.stats) if faults is not None and faults.active else None
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -332,7 +339,33 @@ class ZenohTransport(Transport):
             self._rsock.recv(1)
             return self._queue.popleft()
 
+    def _spin(self, timeout: float) -> StateFrame | ActuatorFrame | None:
+        """Busy-poll: the next valid sample of the ring channel, spinning at most `timeout` s."""
+        try_recv = self._subscriber.try_recv
+        deadline = None
+        while not self._closed:
+            sample = try_recv()
+            if sample is not None:
+                try:
+                    frame = self._decode(sample.payload.to_bytes())
+                except MalformedPayload as e:
+                    self.stats["malformed"] += 1
+                    self.stats[e.reason] += 1
+                    continue
+                self.stats["rx"] += 1
+                return frame
+            if timeout <= 0:
+                return None
+            now = time.monotonic()
+            if deadline is None:
+                deadline = now + timeout
+            elif now >= deadline:
+                return None
+        return None
+
     def recv(self, timeout: float) -> StateFrame | ActuatorFrame | None:
+        if self.busy_poll:
+            return self._spin(timeout)
         frame = self._pop()
         if frame is not None or timeout <= 0:
             return frame
@@ -345,7 +378,7 @@ class ZenohTransport(Transport):
         return None
 
     def fileno(self) -> int | None:
-        return self._rsock.fileno()
+        return None if self.busy_poll else self._rsock.fileno()
 
     def matched(self) -> bool:
         """Whether the other end has subscribed to what this end publishes, so a first

@@ -65,6 +65,7 @@ class AppOptions:
     faults: FaultSpec | None = None    # injected into what we send on the vehicle bus (tests, RELIABILITY.md)
     zenoh_config: Path | None = None   # Zenoh's own configuration (authentication) under the session
     lockstep: bool = False
+    busy_poll: bool = False            # spin on the vehicle link instead of sleeping (one core; fastest lockstep)
     vehicle_id: int = 1
     arm: bool = False
     log_path: Path | None = None
@@ -178,7 +179,7 @@ class AutopilotApp:
         self._warm_up()
         self.link.attach(open_transport(self.opt.transport, self.opt.vehicle_link, "autopilot",
                                         vehicle_id=self.opt.vehicle_id, faults=self.opt.faults,
-                                        zenoh_config=self.opt.zenoh_config))
+                                        zenoh_config=self.opt.zenoh_config, busy_poll=self.opt.busy_poll))
         if self.opt.log_path is not None:
             self.loops.log = TickLogWriter(self.opt.log_path, self._log_meta())
         self.ground = GroundSegment(self.opt.gcs_urls, self.config, self.params, self.supervisor, self.link,
@@ -187,13 +188,17 @@ class AutopilotApp:
                                     signing=self.opt.signing)
         self.ground.service.greeting = self.greeting
         self.ground.watch()
-        self.link.watch()
+        if not self.opt.busy_poll:
+            self.link.watch()
         self.emit(Event(f"autopilot up: {self.opt.transport} {self.opt.vehicle_link}, "
-                        f"{'lockstep' if self.opt.lockstep else 'real time'}, "
+                        f"{'lockstep' if self.opt.lockstep else 'real time'}"
+                        f"{', busy-polled' if self.opt.busy_poll else ''}, "
                         f"{self.config.rates.control_hz:g}/{self.config.rates.inner_hz:g} Hz outer/inner, "
                         f"profile {self.config.profile}, mission {self.mission.name if self.mission else 'none'}"
                         + (f", faults {self.opt.faults}" if self.opt.faults else "")))
         tasks = [asyncio.create_task(self._housekeeping()), asyncio.create_task(self.ground.run(self._stop))]
+        if self.opt.busy_poll:
+            tasks.append(asyncio.create_task(self.link.spin(self._stop)))
         if not self.opt.lockstep:
             tasks.append(asyncio.create_task(self.scheduler.run()))
             if self.opt.duration is not None:

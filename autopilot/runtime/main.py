@@ -41,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "(user/password, TLS); see docs/zenoh-link.md, \"Authentication\"")
     ap.add_argument("--lockstep", action="store_true",
                     help="tick once per state frame on the vehicle's clock (with auv-sim run --lockstep)")
+    ap.add_argument("--busy-poll", action="store_true",
+                    help="poll the vehicle link in a spin instead of sleeping until a frame comes: the fastest "
+                         "lockstep, at the cost of one core kept busy (with auv-sim run --busy-poll)")
     ap.add_argument("--vehicle", default=DEFAULT_VEHICLE_NAME, metavar="NAME|FILE",
                     help="the vehicle flown: a name of config/vehicles/ (paper, remus100) or a vehicle file; "
                          "its [vehicle] table names the autopilot configuration and the profiles "
@@ -157,7 +160,7 @@ def main(argv=None) -> int:
             return marker.stopped(2)
     options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, faults=args.faults,
                          zenoh_config=args.zenoh_config,
-                         lockstep=args.lockstep,
+                         lockstep=args.lockstep, busy_poll=args.busy_poll,
                          vehicle_id=args.vehicle_id, arm=args.arm, log_path=args.log,
                          status_interval=args.status_interval, duration=args.duration,
                          gcs_urls=(args.gcs or ([] if args.gcs_trusted else [DEFAULT_GCS_URL])) + args.gcs_trusted,

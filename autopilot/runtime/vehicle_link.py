@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import time
 from typing import Callable
 
 import numpy as np
@@ -30,6 +31,7 @@ from autopilot.vehicle.state_input import StateInput, Verdict
 log = logging.getLogger("auv.autopilot")
 
 OnState = Callable[[StateFrame, bool, "float | None"], None]
+BUSY_SLICE = 1e-3   # s of busy-polling between two turns of the event loop
 
 
 class VehicleLink:
@@ -79,6 +81,17 @@ class VehicleLink:
         """Read the transport from the running event loop whenever it is readable."""
         self._watch(self.transport.fileno())
 
+    async def spin(self, stop: asyncio.Event) -> None:
+        """Busy-poll (--busy-poll): read the transport in a tight loop, yielding to the event
+        loop (GCS links, housekeeping) every BUSY_SLICE s, until `stop` is set."""
+        clock = time.perf_counter
+        poll = self.poll
+        while not stop.is_set():
+            end = clock() + BUSY_SLICE
+            while clock() < end:
+                poll()
+            await asyncio.sleep(0)
+
     def unwatch(self) -> None:
         if self._fd is not None:
             asyncio.get_running_loop().remove_reader(self._fd)
@@ -104,7 +117,7 @@ class VehicleLink:
             if isinstance(frame, StateFrame):
                 self._on_frame(frame)
         fd = transport.fileno()
-        if fd != self._fd:  # tcpin: the listening socket became the accepted connection
+        if fd != self._fd and self._fd is not None:  # tcpin: the listening socket became the accepted connection
             self._watch(fd)
 
     def _on_frame(self, frame: StateFrame) -> None:
