@@ -123,13 +123,21 @@ def autopilot_parts(timers: Timers, pair: Pair) -> None:
     candidates = [
         ("autopilot: whole poll (read → answer → log row)", link, "poll"),
         ("autopilot: transport recv (read + decode)", link.transport, "recv"),
+        ("autopilot:   read + parse", link.transport, "_read_available"),
+        ("autopilot:   decode", link.transport, "_decode"),
         ("autopilot: validate (StateInput.classify)", link.state_input, "classify"),
         ("autopilot: supervisor.on_state", app.supervisor, "on_state"),
         ("autopilot: scheduler (notify_state, loops inside)", app.scheduler, "notify_state"),
         ("autopilot: core.outer_tick (measurement, reference, outer law)", app.core, "outer_tick"),
         ("autopilot: core.inner_tick (inner law, frame)", app.core, "inner_tick"),
+        ("autopilot:   measurement", app.core, "_measurement"),
+        ("autopilot:   reference sample", app.core, "_reference_at"),
+        ("autopilot:   controller.outer (compiled call)", app.core.controller, "outer"),
+        ("autopilot:   controller.inner (compiled call)", app.core.controller, "inner"),
+        ("autopilot:   actuator frame", app.core, "_frame"),
         ("autopilot: supervisor.after_tick (limits)", app.supervisor, "after_tick"),
         ("autopilot: transport send (encode + send)", link.transport, "send"),
+        ("autopilot:   encode", link.transport, "encode_actuators"),
         ("autopilot: log row", app.loops, "_write_row"),
     ]
     for name, obj, attr in candidates:

@@ -94,8 +94,7 @@ class _BusCodec(mavlink2.MAVLink):
         if (msgbuf[0] != mavlink2.PROTOCOL_MARKER_V2 or msgbuf[2] != 0 or self.signing.secret_key is not None
                 or (msgbuf[7] | msgbuf[8] << 8 | msgbuf[9] << 16) != self._want or len(msgbuf) != msgbuf[1] + 12):
             return super().decode(msgbuf)
-        crc = mavlink2.x25crc(msgbuf[1:-2])
-        crc.accumulate(self._want_crc_extra)
+        crc = mavlink2.x25crc(msgbuf[1:-2] + self._want_crc_extra)
         if crc.crc != (msgbuf[-2] | msgbuf[-1] << 8) and not mavlink2.MAVLINK_IGNORE_CRC:
             raise mavlink2.MAVError(f"invalid MAVLink CRC in msgID {self._want}")
         payload = bytes(msgbuf[10:-2])

@@ -22,6 +22,13 @@ from autopilot.vehicle.supervisor import Supervisor
 
 _R = ROW.indices()
 """Where each quantity goes in a tick-log row (autopilot.runtime.tick_log.ROW)."""
+# ξ, ξ_r, q, V, Ω are adjacent in a row, and T, Γ, the saturation flags: each group is written by
+# one concatenate into the row's buffer instead of one assignment per field.
+assert (_R.xi.stop, _R.xi_r.stop, _R.q.stop, _R.V.stop) == (_R.xi_r.start, _R.q.start, _R.V.start, _R.Omega.start)
+assert (_R.thrust + 1, _R.torque.stop) == (_R.torque.start, _R.flags.start)
+_STATE = slice(_R.xi.start, _R.Omega.stop)
+_COMMAND = slice(_R.thrust, _R.flags.stop)
+_NO_REFERENCE = np.full(3, np.nan)
 
 
 class ControlLoops:
@@ -61,14 +68,10 @@ class ControlLoops:
     def _write_row(self, s, r: TickResult, tick: Tick) -> None:
         row = self.log.row
         row[_R.t] = s.time_usec * 1e-6
-        row[_R.xi] = s.xi
-        row[_R.xi_r] = r.reference.xi if r.reference is not None else np.nan
-        row[_R.q] = s.q
-        row[_R.V] = s.V
-        row[_R.Omega] = s.Omega
-        row[_R.thrust] = r.command.thrust
-        row[_R.torque] = r.command.torque
-        row[_R.flags] = r.command.flags
+        np.concatenate((s.xi, r.reference.xi if r.reference is not None else _NO_REFERENCE, s.q, s.V, s.Omega),
+                       out=row[_STATE])
+        command = r.command
+        np.concatenate(((command.thrust,), command.torque, command.flags), out=row[_COMMAND])
         row[_R.active] = float(self.core.active)
         row[_R.failsafe] = FAILSAFE_CODES[self.supervisor.failsafe_name]
         overruns, missed = self.scheduler.counters(1)

@@ -57,6 +57,12 @@ def _mav(key: str) -> str:
     return PARAM[f"failsafe.{key}"].mavlink
 
 
+def _distance(a: np.ndarray, b: np.ndarray) -> float:
+    """|a − b|: what np.linalg.norm computes for a vector (√(d·d)), without its per-call checks."""
+    d = a - b
+    return math.sqrt(float(d.dot(d)))
+
+
 @dataclass(frozen=True)
 class Sample:
     """One control tick as the limits see it (SI, NED)."""
@@ -137,7 +143,7 @@ def breaches(s: Sample, fs: Failsafes, growth: float | None) -> dict[Limit, str]
         out[Limit.LOSS_OF_CONTROL] = (f"roll {math.degrees(roll):.1f} deg, beyond {_mav('roll_max_deg')} "
                                       f"{math.degrees(fs.roll_max):g} deg")
     elif fs.xi_growth > 0 and growth is not None and growth > fs.xi_growth:
-        err = float(np.linalg.norm(s.xi - s.xi_r))
+        err = _distance(s.xi, s.xi_r)
         out[Limit.LOSS_OF_CONTROL] = (f"tracking error {err:.2f} m, {growth:.2f} m above its least since the track "
                                       f"was reached, beyond {_mav('xi_growth')} {fs.xi_growth:g} m")
     return out
@@ -161,7 +167,7 @@ class LimitMonitor:
         self.texts: dict[Limit, str] = {}        # the last sentence of each breach
 
     def check(self, s: Sample) -> Report:
-        err = float(np.linalg.norm(s.xi - s.xi_r)) if s.xi_r is not None and s.flying else None
+        err = _distance(s.xi, s.xi_r) if s.xi_r is not None and s.flying else None
         growth = self.track.update(s.t, err, s.reference_epoch, self.failsafes)
         now = breaches(s, self.failsafes, growth)
         self.texts.update(now)
