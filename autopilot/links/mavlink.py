@@ -331,15 +331,15 @@ class MavlinkTransport(Transport):
         values = head[1:14]
         if not all(map(math.isfinite, values)):
             return None
-        a = np.array(values)
-        nq = math.sqrt(float(a[3:7] @ a[3:7]))
+        qw, qx, qy, qz = values[3:7]
+        nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         if not 0.9 < nq < 1.1:  # float32 rounding leaves |q| within 1e-6 of 1
             return None
         lockstep = tail[3] == ESTIMATOR_TYPE_SIM_LOCKSTEP
         self._peer_lockstep = lockstep
-        a[3:7] /= nq
-        return StateFrame(time_usec=head[0], epoch=tail[2], xi=a[0:3], q=a[3:7], V=a[7:10],
-                          Omega=a[10:13], lockstep=lockstep)
+        return StateFrame(time_usec=head[0], epoch=tail[2], xi=np.array(values[0:3]),
+                          q=np.array((qw / nq, qx / nq, qy / nq, qz / nq)), V=np.array(values[7:10]),
+                          Omega=np.array(values[10:13]), lockstep=lockstep)
 
     def _actuators_from(self, v: tuple) -> ActuatorFrame | None:
         """HIL_ACTUATOR_CONTROLS (time_usec, flags, controls[16], mode) → ActuatorFrame (thrust
