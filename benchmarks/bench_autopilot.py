@@ -7,8 +7,8 @@ two processes on loopback (auv_tools/sitl_pair.py), the paper scenario.
     of its loop, start-up excluded) and the whole flight's wall time including both processes'
     start-up is shown beside it. Each repeat also measures the floor (benchmarks/bench_floor.py:
     a bare ODOMETRY ↔ HIL_ACTUATOR_CONTROLS ping-pong between two processes, blocking and
-    busy-polled): "of floor" is a flight's speed over the floor's ceiling (period / p50 round
-    trip) of the same mode, medians of the same run.
+    busy-polled): "of floor" is a flight's speed over the floor's ceiling (period / mean round
+    trip: what a lockstep doing nothing else would reach) of the same mode, medians of the same run.
 (b) Real time: --rt-duration s of real-time flight over MAVLink with the inner loop at 100 Hz
     and at 400 Hz (a temporary copy of the autopilot config with [rates] inner_hz changed):
     tick lateness (start − absolute deadline) p50/p99/max from the log's late_us column,
@@ -110,21 +110,22 @@ def main(argv=None) -> int:
                 for mode in modes:
                     f = floor(mode, FLOOR_COUNT)
                     floors[mode].append(f)
-                    print(f"# floor {mode} #{i}: p50 {f['p50_us']:.0f} µs, p99 {f['p99_us']:.0f} µs "
-                          f"(x{f['ratio']:.0f} at 100 Hz)", file=sys.stderr, flush=True)
+                    print(f"# floor {mode} #{i}: p50 {f['p50_us']:.0f} µs, p99 {f['p99_us']:.0f} µs, "
+                          f"mean {f['mean_us']:.0f} µs (x{f['ratio']:.0f} at 100 Hz)", file=sys.stderr, flush=True)
                 for link in links:
                     r = lockstep_once(link, args.duration, out)
                     results[link].append(r)
                     print(f"# {link} #{i}: x{r['ratio']:.1f} (loop {r['loop_wall']:.1f} s wall), "
                           f"whole flight {r['flight_wall']:.1f} s", file=sys.stderr, flush=True)
             print("\n| floor (same run) | measurements | round trip p50 µs, median (min–max) | p99 µs, median | "
-                  "ceiling at 100 Hz, median |\n|---|---|---|---|---|")
+                  "mean µs, median | ceiling at 100 Hz (period / mean), median |\n|---|---|---|---|---|---|")
             ceiling = {}
             for mode, fs in floors.items():
                 p50 = [f["p50_us"] for f in fs]
                 ceiling[mode] = statistics.median(f["ratio"] for f in fs)
                 print(f"| {mode} | {len(fs)} × {FLOOR_COUNT} | {statistics.median(p50):.0f} ({min(p50):.0f}–{max(p50):.0f}) | "
-                      f"{statistics.median(f['p99_us'] for f in fs):.0f} | ×{ceiling[mode]:.0f} |")
+                      f"{statistics.median(f['p99_us'] for f in fs):.0f} | {statistics.median(f['mean_us'] for f in fs):.0f} | "
+                      f"×{ceiling[mode]:.0f} |")
             print("\n| link | flights | simulated s / wall s, median (min–max) | of floor | loop wall s, median | "
                   "whole flight wall s, median (start-up included) |\n|---|---|---|---|---|---|")
             for link, rs in results.items():

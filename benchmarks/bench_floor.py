@@ -3,11 +3,14 @@
 A bare ping-pong between two processes on loopback UDP with nothing else in it: this process
 packs an ODOMETRY (pymavlink) and sends it; a child parses it, packs a HIL_ACTUATOR_CONTROLS
 carrying the same time_usec and sends it back; this process parses the answer. Back to back,
-`--count` round trips after a warm-up; p50 / p99 of the round trip, and the speed-up a lockstep
-at `--rate` Hz could reach if it cost nothing else (period / p50).
+`--count` round trips after a warm-up; p50 / p99 / mean of the round trip, and the speed-up a
+lockstep at `--rate` Hz could reach if it cost nothing else: period / mean round trip (a
+lockstep's speed is the mean of its steps: on a loaded machine the tail counts), and period / p50.
 
 - blocking: both ends sleep in recv (the default of auv-sim run and auv-autopilot);
-- busy: both sockets non-blocking, polled in a spin (one core each, --busy-poll).
+- busy: both sockets non-blocking, polled in a spin that yields the CPU (sched_yield) between
+  reads, as --busy-poll does: on an idle core the yield returns at once, on a loaded machine it
+  lets the other end (and everyone else) run instead of spinning out its time slice.
 
     .venv/bin/python benchmarks/bench_floor.py                 # 3000 round trips per mode
     .venv/bin/python benchmarks/bench_floor.py --count 500 --mode busy
@@ -16,6 +19,7 @@ at `--rate` Hz could reach if it cost nothing else (period / p50).
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 import subprocess
 import sys
@@ -37,7 +41,7 @@ def _recv(sock: socket.socket, busy: bool) -> bytes:
         try:
             return sock.recv(2048)
         except BlockingIOError:
-            pass
+            os.sched_yield()
 
 
 def _codec(component: int) -> mavlink2.MAVLink:
@@ -62,7 +66,7 @@ def echo(port: int, mode: str) -> int:
                     data, peer = sock.recvfrom(2048)
                     break
                 except BlockingIOError:
-                    pass
+                    os.sched_yield()
         else:
             data, peer = sock.recvfrom(2048)
         if len(data) == 1:
@@ -128,10 +132,13 @@ def _odometry(mav, time_usec: int, q) -> bytes:
 
 
 def floor(mode: str, count: int, rate: float = 100.0) -> dict:
-    """p50 / p99 (µs) of the ping-pong and the speed-up it allows at `rate` Hz."""
+    """p50 / p99 / mean (µs) of the ping-pong and the speed-up it allows at `rate` Hz: from the
+    mean ("ratio"), as a lockstep's speed is the mean of its steps, and from the p50."""
     rt = ping_pong(mode, count) * 1e6
     p50, p99 = np.percentile(rt, [50, 99])
-    return {"mode": mode, "p50_us": float(p50), "p99_us": float(p99), "ratio": 1e6 / rate / float(p50)}
+    mean = float(rt.mean())
+    return {"mode": mode, "p50_us": float(p50), "p99_us": float(p99), "mean_us": mean,
+            "ratio": 1e6 / rate / mean, "ratio_p50": 1e6 / rate / float(p50)}
 
 
 def main(argv=None) -> int:
@@ -140,10 +147,12 @@ def main(argv=None) -> int:
     ap.add_argument("--mode", choices=MODES, action="append", help="blocking, busy (default both)")
     ap.add_argument("--rate", type=float, default=100.0, help="lockstep rate the speed-up is given for (Hz)")
     args = ap.parse_args(argv)
-    print("| floor | round trips | p50 µs | p99 µs | lockstep ceiling at %g Hz |\n|---|---|---|---|---|" % args.rate)
+    print("| floor | round trips | p50 µs | p99 µs | mean µs | lockstep ceiling at %g Hz (mean; p50) |\n"
+          "|---|---|---|---|---|---|" % args.rate)
     for mode in args.mode or MODES:
         r = floor(mode, args.count, args.rate)
-        print(f"| {mode} | {args.count} | {r['p50_us']:.0f} | {r['p99_us']:.0f} | ×{r['ratio']:.0f} |", flush=True)
+        print(f"| {mode} | {args.count} | {r['p50_us']:.0f} | {r['p99_us']:.0f} | {r['mean_us']:.0f} | "
+              f"×{r['ratio']:.0f}; ×{r['ratio_p50']:.0f} |", flush=True)
     return 0
 
 

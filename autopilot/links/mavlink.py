@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import errno
 import math
+import os
 import select
 import socket
 import struct
@@ -140,8 +141,9 @@ class MavlinkTransport(Transport):
 
     def __init__(self, url: str, role: str, vehicle_id: int = 1, faults: FaultSpec | None = None,
                  busy_poll: bool = False):
-        """`busy_poll`: recv waits by polling the non-blocking socket in a spin (one core) instead
-        of sleeping in select: no wake-up latency, for the fastest lockstep."""
+        """`busy_poll`: recv waits by polling the non-blocking socket in a spin (one core) that
+        yields the CPU between reads, instead of sleeping in select: no wake-up latency, for the
+        fastest lockstep."""
         if role not in ("vehicle", "autopilot"):
             raise ValueError(f"role must be 'vehicle' or 'autopilot', got {role!r}")
         if not 1 <= vehicle_id <= 255:
@@ -254,6 +256,7 @@ class MavlinkTransport(Transport):
                 return None
             self._heartbeat()
             if self.busy_poll:
+                os.sched_yield()    # an idle core returns at once; a loaded one runs the other end meanwhile
                 continue
             try:
                 ready, _, _ = select.select([self._conn.fd], [], [],

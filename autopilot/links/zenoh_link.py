@@ -43,7 +43,8 @@ ActuatorFrame of a finned vehicle (with outputs), 148 bytes, struct "<BB6xq16d" 
 A payload of the wrong size or CRC, an unknown version or flag bit, or a non-finite float is
 dropped and counted in `stats` (see docs/zenoh-link.md). Received frames go into a
 bounded queue; one byte per queued frame is written to a socket pair so that
-`fileno()` is readable exactly while `recv` has data (asyncio's add_reader).
+`fileno()` is readable exactly while `recv` has data (asyncio's add_reader). Busy-polled
+(`busy_poll`), samples wait in Zenoh's ring channel and recv takes them in a spin instead.
 """
 
 from __future__ import annotations
@@ -356,6 +357,7 @@ class ZenohTransport(Transport):
                 return frame
             if timeout <= 0:
                 return None
+            os.sched_yield()        # an idle core returns at once; a loaded one runs the other end meanwhile
             now = time.monotonic()
             if deadline is None:
                 deadline = now + timeout

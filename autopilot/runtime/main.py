@@ -42,8 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--lockstep", action="store_true",
                     help="tick once per state frame on the vehicle's clock (with auv-sim run --lockstep)")
     ap.add_argument("--busy-poll", action="store_true",
-                    help="poll the vehicle link in a spin instead of sleeping until a frame comes: the fastest "
-                         "lockstep, at the cost of one core kept busy (with auv-sim run --busy-poll)")
+                    help="with --lockstep: poll the vehicle link in a spin instead of sleeping until a frame comes: "
+                         "the fastest lockstep, at the cost of one core kept busy (with auv-sim run --busy-poll)")
     ap.add_argument("--vehicle", default=DEFAULT_VEHICLE_NAME, metavar="NAME|FILE",
                     help="the vehicle flown: a name of config/vehicles/ (paper, remus100) or a vehicle file; "
                          "its [vehicle] table names the autopilot configuration and the profiles "
@@ -98,6 +98,10 @@ def main(argv=None) -> int:
             return 2
     if args.duration is not None and not args.duration > 0:
         print("auv-autopilot: --duration must be positive", file=sys.stderr)
+        return 2
+    if args.busy_poll and not args.lockstep:
+        print("auv-autopilot: --busy-poll goes with --lockstep (in real time the loops' deadlines need the "
+              "event loop, which a spin would hold for up to 1 ms at a time)", file=sys.stderr)
         return 2
     sysid = args.sysid if args.sysid is not None else args.vehicle_id
     try:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import time
 from typing import Callable
 
@@ -82,14 +83,17 @@ class VehicleLink:
         self._watch(self.transport.fileno())
 
     async def spin(self, stop: asyncio.Event) -> None:
-        """Busy-poll (--busy-poll): read the transport in a tight loop, yielding to the event
-        loop (GCS links, housekeeping) every BUSY_SLICE s, until `stop` is set."""
+        """Busy-poll (--busy-poll): read the transport in a tight loop that yields the CPU
+        between reads (sched_yield), and to the event loop (GCS links, housekeeping) every
+        BUSY_SLICE s, until `stop` is set."""
         clock = time.perf_counter
         poll = self.poll
+        yield_cpu = os.sched_yield      # an idle core returns at once; a loaded one runs the vehicle meanwhile
         while not stop.is_set():
             end = clock() + BUSY_SLICE
             while clock() < end:
                 poll()
+                yield_cpu()
             await asyncio.sleep(0)
 
     def unwatch(self) -> None:
