@@ -88,7 +88,6 @@ class Pair:
         self.app._warm_up()
         self.vehicle_link = open_transport(transport, sim_url, "vehicle")
         self.app.link.attach(open_transport(transport, ap_url, "autopilot"))
-        self.app.link._fd = self.app.link.transport.fileno()   # polled by hand here, not by an event loop
         self.app.loops.log = TickLogWriter(out / f"step_{transport}.auvlog", self.app._log_meta())
         self.sim = SimulatedVehicle(load_model(vehicle.file), load_scenario(vehicle.scenario), 100.0, lockstep=True)
         self.frame = self.sim.state_frame()

@@ -51,6 +51,7 @@ class VehicleLink:
         self._answered_usec: int | None = None
         self._last_answer: ActuatorFrame | None = None
         self._fd: int | None = None
+        self._watching = False                    # read through asyncio's add_reader (not busy-polled)
         self.answers = 0                          # frames answered (status line's loop rate)
 
     # -- VehicleView ------------------------------------------------------------------------------
@@ -80,6 +81,7 @@ class VehicleLink:
 
     def watch(self) -> None:
         """Read the transport from the running event loop whenever it is readable."""
+        self._watching = True
         self._watch(self.transport.fileno())
 
     async def spin(self, stop: asyncio.Event) -> None:
@@ -97,6 +99,7 @@ class VehicleLink:
             await asyncio.sleep(0)
 
     def unwatch(self) -> None:
+        self._watching = False
         if self._fd is not None:
             asyncio.get_running_loop().remove_reader(self._fd)
             self._fd = None
@@ -121,7 +124,7 @@ class VehicleLink:
             if isinstance(frame, StateFrame):
                 self._on_frame(frame)
         fd = transport.fileno()
-        if fd != self._fd and self._fd is not None:  # tcpin: the listening socket became the accepted connection
+        if self._watching and fd != self._fd:  # tcpin: the listening socket became the accepted connection
             self._watch(fd)
 
     def _on_frame(self, frame: StateFrame) -> None:
