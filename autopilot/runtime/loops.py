@@ -59,8 +59,10 @@ class ControlLoops:
             self._work_start = time.perf_counter()
         self.supervisor.check_state_age()
         result = self.core.inner_tick(frame, tick.dt, since_outer=max(0.0, tick.now - self._outer_time))
-        self.supervisor.after_tick()
+        # The answer goes out first: the vehicle steps while the limits and the log row are done
+        # (neither changes this answer; what they decide acts from the next tick on).
         self.link.answer(frame, result.frame)
+        self.supervisor.after_tick()
         if self.log is not None:
             self._write_row(frame, result, tick)
         self._work_start = None
