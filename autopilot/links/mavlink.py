@@ -104,6 +104,7 @@ class _BusCodec(mavlink2.MAVLink):
             payload = (payload + bytes(size))[:size]
         return _Wanted(msgbuf[5], payload)
 
+
 def _floats(v) -> list:
     """A vector's values as Python floats (what struct packs fastest)."""
     return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
