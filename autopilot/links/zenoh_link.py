@@ -91,12 +91,16 @@ def seal(body: bytes) -> bytes:
     return body + CRC_STRUCT.pack(zlib.crc32(body))
 
 
+def _floats(v) -> list:
+    """A vector's values as Python floats (float64): what struct packs fastest."""
+    return np.asarray(v, dtype=np.float64).tolist()
+
+
 def encode_state(frame: StateFrame) -> bytes:
     """StateFrame -> 124-byte payload (layout in the module docstring)."""
     return seal(STATE_STRUCT.pack(
         VERSION, frame.epoch, STATE_FLAG_LOCKSTEP if frame.lockstep else 0, frame.time_usec,
-        *np.asarray(frame.xi, dtype=np.float64), *np.asarray(frame.q, dtype=np.float64),
-        *np.asarray(frame.V, dtype=np.float64), *np.asarray(frame.Omega, dtype=np.float64)))
+        *_floats(frame.xi), *_floats(frame.q), *_floats(frame.V), *_floats(frame.Omega)))
 
 
 def encode_actuators(frame: ActuatorFrame) -> bytes:
@@ -105,9 +109,7 @@ def encode_actuators(frame: ActuatorFrame) -> bytes:
     if frame.outputs is not None:
         return seal(CHANNELS_STRUCT.pack(VERSION, armed | ACTUATOR_FLAG_CHANNELS, frame.time_usec,
                                          *frame.channels))
-    return seal(ACTUATOR_STRUCT.pack(
-        VERSION, armed, frame.time_usec,
-        float(frame.thrust), *np.asarray(frame.torque, dtype=np.float64)))
+    return seal(ACTUATOR_STRUCT.pack(VERSION, armed, frame.time_usec, float(frame.thrust), *_floats(frame.torque)))
 
 
 class MalformedPayload(ValueError):
