@@ -43,7 +43,8 @@ ActuatorFrame of a finned vehicle (with outputs), 148 bytes, struct "<BB6xq16d" 
 A payload of the wrong size or CRC, an unknown version or flag bit, or a non-finite float is
 dropped and counted in `stats` (see docs/zenoh-link.md). Received frames go into a
 bounded queue; one byte per queued frame is written to a socket pair so that
-`fileno()` is readable exactly while `recv` has data (asyncio's add_reader).
+`fileno()` is readable exactly while `recv` has data (asyncio's add_reader). Busy-polled
+(`busy_poll`), samples wait in Zenoh's ring channel and recv takes them in a spin instead.
 """
 
 from __future__ import annotations
@@ -90,12 +91,16 @@ def seal(body: bytes) -> bytes:
     return body + CRC_STRUCT.pack(zlib.crc32(body))
 
 
+def _floats(v) -> list:
+    """A vector's values as Python floats (float64): what struct packs fastest."""
+    return np.asarray(v, dtype=np.float64).tolist()
+
+
 def encode_state(frame: StateFrame) -> bytes:
     """StateFrame -> 124-byte payload (layout in the module docstring)."""
     return seal(STATE_STRUCT.pack(
         VERSION, frame.epoch, STATE_FLAG_LOCKSTEP if frame.lockstep else 0, frame.time_usec,
-        *np.asarray(frame.xi, dtype=np.float64), *np.asarray(frame.q, dtype=np.float64),
-        *np.asarray(frame.V, dtype=np.float64), *np.asarray(frame.Omega, dtype=np.float64)))
+        *_floats(frame.xi), *_floats(frame.q), *_floats(frame.V), *_floats(frame.Omega)))
 
 
 def encode_actuators(frame: ActuatorFrame) -> bytes:
@@ -104,9 +109,7 @@ def encode_actuators(frame: ActuatorFrame) -> bytes:
     if frame.outputs is not None:
         return seal(CHANNELS_STRUCT.pack(VERSION, armed | ACTUATOR_FLAG_CHANNELS, frame.time_usec,
                                          *frame.channels))
-    return seal(ACTUATOR_STRUCT.pack(
-        VERSION, armed, frame.time_usec,
-        float(frame.thrust), *np.asarray(frame.torque, dtype=np.float64)))
+    return seal(ACTUATOR_STRUCT.pack(VERSION, armed, frame.time_usec, float(frame.thrust), *_floats(frame.torque)))
 
 
 class MalformedPayload(ValueError):
@@ -240,7 +243,10 @@ class ZenohTransport(Transport):
     """One end of the vehicle bus over Zenoh; `role` is "vehicle" or "autopilot"."""
 
     def __init__(self, url: str, role: str, vehicle_id: int = 1, faults: FaultSpec | None = None,
-                 zenoh_config: str | os.PathLike | None = None):
+                 zenoh_config: str | os.PathLike | None = None, busy_poll: bool = False):
+        """`busy_poll`: samples wait in Zenoh's own ring channel and recv takes them from there
+        in a spin (one core): no Python callback on Zenoh's thread, no wake-up through the
+        socket pair; fileno() is then None (nothing to watch)."""
         if role not in ("vehicle", "autopilot"):
             raise ValueError(f"Zenoh link role must be 'vehicle' or 'autopilot', not {role!r}")
         if not isinstance(vehicle_id, int) or vehicle_id < 0:
@@ -279,7 +285,11 @@ class ZenohTransport(Transport):
             raise OSError(f"could not open the Zenoh {role} link on {url}: {e}") from e
         self._publisher = self._session.declare_publisher(
             pub_key, express=True, congestion_control=zenoh.CongestionControl.BLOCK)
-        self._subscriber = self._session.declare_subscriber(sub_key, self._on_sample)
+        self.busy_poll = busy_poll
+        if busy_poll:
+            self._subscriber = self._session.declare_subscriber(sub_key, zenoh.handlers.RingChannel(QUEUE_LENGTH))
+        else:
+            self._subscriber = self._session.declare_subscriber(sub_key, self._on_sample)
         self._faults = FaultyWire(faults, self._put, self.stats) if faults is not None and faults.active else None
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -332,7 +342,34 @@ class ZenohTransport(Transport):
             self._rsock.recv(1)
             return self._queue.popleft()
 
+    def _spin(self, timeout: float) -> StateFrame | ActuatorFrame | None:
+        """Busy-poll: the next valid sample of the ring channel, spinning at most `timeout` s."""
+        try_recv = self._subscriber.try_recv
+        deadline = None
+        while not self._closed:
+            sample = try_recv()
+            if sample is not None:
+                try:
+                    frame = self._decode(sample.payload.to_bytes())
+                except MalformedPayload as e:
+                    self.stats["malformed"] += 1
+                    self.stats[e.reason] += 1
+                    continue
+                self.stats["rx"] += 1
+                return frame
+            if timeout <= 0:
+                return None
+            os.sched_yield()        # an idle core returns at once; a loaded one runs the other end meanwhile
+            now = time.monotonic()
+            if deadline is None:
+                deadline = now + timeout
+            elif now >= deadline:
+                return None
+        return None
+
     def recv(self, timeout: float) -> StateFrame | ActuatorFrame | None:
+        if self.busy_poll:
+            return self._spin(timeout)
         frame = self._pop()
         if frame is not None or timeout <= 0:
             return frame
@@ -345,7 +382,7 @@ class ZenohTransport(Transport):
         return None
 
     def fileno(self) -> int | None:
-        return self._rsock.fileno()
+        return None if self.busy_poll else self._rsock.fileno()
 
     def matched(self) -> bool:
         """Whether the other end has subscribed to what this end publishes, so a first
