@@ -5,13 +5,20 @@ two processes on loopback (auv_tools/sitl_pair.py), the paper scenario.
     --speed max, MAVLink and Zenoh interleaved (M, Z, M, Z, ...), --repeats each; the ratio is
     the simulator's own (simulated time / wall time of its loop, start-up excluded) and the
     whole flight's wall time including both processes' start-up is shown beside it.
-(b) Real time: --rt-duration s of real-time flight over MAVLink with the inner loop at 100 Hz
-    and at 400 Hz (a temporary copy of the autopilot config with [rates] inner_hz changed):
-    tick lateness (start − absolute deadline) p50/p99/max from the log's late_us column,
-    missed deadlines and overruns from the autopilot's last status line.
+(b) Real time: --rt-duration s of real-time flight over MAVLink with the inner loop at 400 Hz,
+    --rt-short s for every other row (100 Hz, and the "before" rows) (a temporary copy of the autopilot config with [rates]
+    inner_hz and [realtime] changed), once with the old scheduling ("before": time-sharing,
+    asyncio's timer, 1.5 ms yield-spin, gc as is) and once with --rt-args (default pinned to
+    CPU 1 at SCHED_FIFO 50, timerfd, [realtime] defaults): tick lateness (start − absolute
+    deadline) p50/p99/p99.9/max from the log's late_us column, missed deadlines and overruns
+    from the autopilot's last status line, `uptime` before and after each. Next to them the
+    floor of the same run: an empty 400 Hz + 100 Hz RealTimeScheduler in a child process with
+    the same [realtime] settings and no control work, --floor-duration s.
 
-    .venv/bin/python benchmarks/bench_autopilot.py                          # 200 s x 3 each, 60 s real time
-    .venv/bin/python benchmarks/bench_autopilot.py --duration 20 --repeats 1 --rt-duration 10   # quick
+    .venv/bin/python benchmarks/bench_autopilot.py                          # 200 s x 3 each, real time
+    .venv/bin/python benchmarks/bench_autopilot.py --skip-lockstep --rt-duration 600   # the 10-minute run
+    .venv/bin/python benchmarks/bench_autopilot.py --duration 20 --repeats 1 --rt-duration 10 --rt-short 10 \
+        --floor-duration 10                                                  # quick
 
 Link latency (state published → setpoint back) is benchmarks/bench_links.py's round trip.
 """
@@ -19,8 +26,11 @@ Link latency (state published → setpoint back) is benchmarks/bench_links.py's 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import re
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -50,37 +60,142 @@ def lockstep_once(transport: str, duration: float, out: Path) -> dict:
             "flight_ratio": sim_t / wall}
 
 
-def real_time_once(inner_hz: float, duration: float, out: Path) -> dict:
+BEFORE = {"timer": "asyncio", "spin_margin": 1.5e-3, "gc_freeze": False}
+"""[realtime] as the scheduler behaved before it had the section (with no --rt-args)."""
+RT_ARGS = "--cpu 1 --rt-priority 50"
+
+
+def lateness_row(late_us: np.ndarray) -> dict:
+    p50, p99, p999 = np.percentile(late_us, [50, 99, 99.9])
+    return {"ticks": len(late_us), "p50": p50, "p99": p99, "p999": p999, "max": late_us.max()}
+
+
+def realtime_toml(settings: dict) -> str:
+    def value(v):
+        return ("true" if v else "false") if isinstance(v, bool) else f'"{v}"' if isinstance(v, str) else repr(v)
+    return "\n[realtime]\n" + "".join(f"{k} = {value(v)}\n" for k, v in settings.items())
+
+
+def real_time_once(inner_hz: float, duration: float, out: Path, settings: dict, rt_args: list[str]) -> dict:
     config = out / f"autopilot_inner{inner_hz:g}.toml"
     text = DEFAULT_AUTOPILOT.read_text()
     text, n = re.subn(r"(?m)^inner_hz\s*=\s*[\d.]+", f"inner_hz = {inner_hz:.1f}", text)
     if n != 1:
         raise RuntimeError(f"{DEFAULT_AUTOPILOT}: no single 'inner_hz =' line to change")
-    config.write_text(text)
+    if re.search(r"(?m)^\[realtime\]", text):
+        raise RuntimeError(f"{DEFAULT_AUTOPILOT} has a [realtime] table: this benchmark writes its own")
+    config.write_text(text + realtime_toml(settings))
     spec = FlightSpec(transport="mavlink", lockstep=False, speed=1.0, duration=duration, config=config,
-                      log=out / f"rt_{inner_hz:g}.auvlog", status_interval=1.0)
+                      log=out / f"rt_{inner_hz:g}.auvlog", status_interval=1.0, autopilot_args=rt_args)
     flight = Flight(spec)
     with flight:
         flight.finish(timeout=duration + 60)
     _, cols = read_tick_log(spec.log)
-    late = cols["late_us"]
     statuses = [s for _, s in flight.autopilot.status_lines()]
     inner = statuses[-1]["loops"]["inner"]
     rates = [s["rate_hz"] for s in statuses[1:-1]]
-    p50, p99 = np.percentile(late, [50, 99])
-    return {"ticks": len(late), "p50": p50, "p99": p99, "max": late.max(), "missed": inner["missed"],
-            "overruns": inner["overruns"], "rate_median": statistics.median(rates) if rates else float("nan"),
-            "failsafes": sorted({s["failsafe"] for s in statuses})}
+    warnings = [line for line in flight.autopilot.text("stderr").splitlines() if "WARNING" in line]
+    return {**lateness_row(np.asarray(cols["late_us"])), "missed": inner["missed"], "overruns": inner["overruns"],
+            "rate_median": statistics.median(rates) if rates else float("nan"),
+            "failsafes": sorted({s["failsafe"] for s in statuses}), "warnings": warnings}
+
+
+def floor_child(settings: dict, duration: float) -> dict:
+    """The empty loops (this runs in a child process, which [realtime] then pins and raises)."""
+    import asyncio
+
+    from autopilot.config import RealTime
+    from autopilot.runtime import realtime
+    from autopilot.runtime.clock import WallClock
+
+    rt = RealTime(**settings)
+    lines = realtime.apply(rt)
+    sched, warning = realtime.scheduler(rt, WallClock())
+    late = np.zeros(int(duration * 400) + 8)
+    n = [0]
+
+    def inner(tick) -> None:
+        if n[0] < len(late):
+            late[n[0]] = (tick.now - tick.deadline) * 1e6
+            n[0] += 1
+    sched.add("outer", 1 / 100, lambda tick: None)
+    sched.add("inner", 1 / 400, inner)
+
+    async def run() -> None:
+        task = asyncio.create_task(sched.run())
+        await asyncio.sleep(duration)
+        sched.stop()
+        await task
+    cpu0 = time.process_time()
+    asyncio.run(run())
+    stats = sched.stats()[1]
+    return {**lateness_row(late[:n[0]]), "missed": stats.missed, "overruns": stats.overruns,
+            "cpu": (time.process_time() - cpu0) / duration, "notes": lines + ([warning] if warning else [])}
+
+
+def floor_once(settings: dict, rt_args: list[str], duration: float) -> dict:
+    flags = {"--cpu": "cpu", "--rt-priority": "priority"}
+    merged = dict(settings)
+    for flag, value in zip(rt_args[::2], rt_args[1::2]):
+        merged[flags[flag]] = int(value)
+    done = subprocess.run([sys.executable, __file__, "--floor-child", json.dumps([merged, duration])],
+                          capture_output=True, text=True, timeout=duration + 60)
+    if done.returncode != 0:
+        raise RuntimeError(f"floor child failed:\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout)
+
+
+def load() -> str:
+    return "{:.1f}".format(os.getloadavg()[0])
+
+
+def real_time_table(args, out: Path) -> None:
+    rt_args = args.rt_args.split()
+    print(f"\n# now: [realtime] defaults + {args.rt_args!r}; before: {BEFORE}, no flags", flush=True)
+    print("\n| scheduling | inner loop | s | ticks | lateness p50 / p99 / p99.9 / max µs | missed | overruns | "
+          "status rate, median | failsafes | load 1 min before → after |\n|---|---|---|---|---|---|---|---|---|---|",
+          flush=True)
+    notes = set()
+    rows = [("floor, now", None, args.floor_duration, {}, rt_args),
+            ("now", 400.0, args.rt_duration, {}, rt_args),
+            ("now", 100.0, args.rt_short, {}, rt_args),
+            ("floor, before", None, args.floor_duration, BEFORE, []),
+            ("before", 400.0, args.rt_short, BEFORE, []),
+            ("before", 100.0, args.rt_short, BEFORE, [])]
+    for name, hz, duration, settings, flags in rows:
+        before = load()
+        if hz is None:
+            r = floor_once(settings, flags, duration)
+            notes.update(r["notes"])
+            extra = f"CPU {r['cpu']:.0%} | —"
+        else:
+            r = real_time_once(hz, duration, out, settings, flags)
+            notes.update(r["warnings"])
+            extra = f"{r['rate_median']:.1f} | {', '.join(r['failsafes'])}"
+        print(f"| {name} | {'empty, 400' if hz is None else f'{hz:g}'} Hz | {duration:g} | {r['ticks']} | "
+              f"{r['p50']:.0f} / {r['p99']:.0f} / {r['p999']:.0f} / {r['max']:.0f} | {r['missed']} | "
+              f"{r['overruns']} | {extra} | {before} → {load()} |", flush=True)
+    for note in sorted(notes):
+        print(f"# {note}")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--duration", type=float, default=200.0, help="simulated s per lockstep flight (default 200)")
     ap.add_argument("--repeats", type=int, default=3, help="lockstep flights per transport (default 3)")
-    ap.add_argument("--rt-duration", type=float, default=60.0, help="s per real-time flight (default 60)")
+    ap.add_argument("--rt-duration", type=float, default=600.0,
+                    help="s of the 400 Hz real-time flight with --rt-args (default 600)")
+    ap.add_argument("--rt-short", type=float, default=60.0, help="s of every other real-time flight (default 60)")
+    ap.add_argument("--floor-duration", type=float, default=60.0, help="s of each empty-loop floor (default 60)")
+    ap.add_argument("--rt-args", default=RT_ARGS, help=f"auv-autopilot real-time flags (default {RT_ARGS!r})")
+    ap.add_argument("--floor-child", metavar="JSON", help=argparse.SUPPRESS)
     ap.add_argument("--skip-lockstep", action="store_true")
     ap.add_argument("--skip-realtime", action="store_true")
     args = ap.parse_args(argv)
+    if args.floor_child:
+        settings, duration = json.loads(args.floor_child)
+        print(json.dumps(floor_child(settings, duration)))
+        return 0
     with tempfile.TemporaryDirectory(prefix="bench_autopilot_") as tmp:
         out = Path(tmp)
         if not args.skip_lockstep:
@@ -99,13 +214,7 @@ def main(argv=None) -> int:
                       f"({min(ratios):.1f}–{max(ratios):.1f}) | {statistics.median(r['loop_wall'] for r in rs):.1f} | "
                       f"{statistics.median(r['flight_wall'] for r in rs):.1f} |")
         if not args.skip_realtime:
-            print("\n| inner loop | ticks | lateness p50 / p99 / max µs | missed | overruns | "
-                  "status rate, median | failsafes seen |\n|---|---|---|---|---|---|---|")
-            for hz in (100.0, 400.0):
-                r = real_time_once(hz, args.rt_duration, out)
-                print(f"| {hz:g} Hz | {r['ticks']} | {r['p50']:.0f} / {r['p99']:.0f} / {r['max']:.0f} | "
-                      f"{r['missed']} | {r['overruns']} | {r['rate_median']:.1f} | {', '.join(r['failsafes'])} |",
-                      flush=True)
+            real_time_table(args, out)
     return 0
 
 

@@ -31,7 +31,7 @@ from autopilot.guidance.envelope import Envelope
 
 __all__ = ["AutopilotConfig", "ConfigError", "CONFIG_DIR", "CONFIG_PROFILE_DEFAULT", "CONTROLLER_KEYS",
            "DEFAULT_AUTOPILOT", "DEFAULT_GCS", "DEFAULT_GEODETIC", "Failsafes", "GCS_LOSS_ACTIONS", "GcsConfig",
-           "Geodetic", "LIMIT_ACTIONS", "PROFILES", "Rates", "RuleError", "STREAMS", "build_config", "controller_params",
+           "Geodetic", "LIMIT_ACTIONS", "PROFILES", "Rates", "RealTime", "RuleError", "STREAMS", "build_config", "controller_params",
            "load_autopilot_config", "read_config_values"]
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
@@ -50,6 +50,21 @@ class Rates:
 
 def _default(key: str) -> Any:
     return PARAM[key].default
+
+
+@dataclass(frozen=True)
+class RealTime:
+    """[realtime]: how a real-time run is scheduled and waits for its deadlines
+    (autopilot.runtime.realtime); SI."""
+
+    cpu: int = _default("realtime.cpu")                  # pinned to this CPU; -1: not pinned
+    priority: int = _default("realtime.priority")        # SCHED_FIFO/RR priority; 0: time-sharing
+    policy: str = _default("realtime.policy")            # one of RT_POLICIES
+    lock_memory: bool = _default("realtime.lock_memory")  # mlockall
+    timer: str = _default("realtime.timer")              # one of TIMERS
+    spin_margin: float = _default("realtime.spin_margin")  # s before a deadline: sleeping gives way to spinning
+    busy_spin: bool = _default("realtime.busy_spin")     # spin without yielding to the event loop
+    gc_freeze: bool = _default("realtime.gc_freeze")     # gc.freeze() when the loops start
 
 
 @dataclass(frozen=True)
@@ -106,6 +121,7 @@ class AutopilotConfig:
     mission: Envelope = Envelope()    # [mission]: depth/speed/turn envelope, end action (autopilot.mission)
     profile: str = "paper"            # [controller] profile: the controller flown (autopilot.config.profiles)
     actuators: Actuators | None = None  # [actuators] kind = fins: the model allocated to, the channel map
+    realtime: RealTime = RealTime()   # [realtime]: scheduling of a real-time run (autopilot.runtime.realtime)
     values: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
     """The validated values this config was built from, by key path (autopilot.config.schema);
     empty for a config built by hand. Read-only: change values with `with_values`."""
@@ -234,7 +250,7 @@ def build_config(v: Mapping[str, Any], source: str, check_outputs: bool = True) 
     actuators = actuators_of(v, mission, check_outputs)
     return AutopilotConfig(controller=controller_params(v), rates=rates, failsafes=failsafes, source=source,
                            geodetic=geodetic, gcs=gcs, mission=mission, profile=v["controller.profile"],
-                           values=dict(v), actuators=actuators)
+                           values=dict(v), actuators=actuators, realtime=RealTime(**_fields(v, "realtime")))
 
 
 # -- files -----------------------------------------------------------------------------------------

@@ -46,6 +46,12 @@ PROFILE_KINDS = ("tracking", "baseline")
 ACTUATOR_KINDS = ("torque", "fins")
 """[actuators] kind: thrust and torque actuators (the paper's vehicle), or a propeller and four fins."""
 
+RT_POLICIES = ("fifo", "rr")
+"""[realtime] policy: SCHED_FIFO or SCHED_RR (autopilot.runtime.realtime)."""
+TIMERS = ("timerfd", "asyncio")
+"""[realtime] timer: a Linux timerfd (ns resolution) or asyncio's (about 1 ms late by design);
+autopilot.runtime.clock."""
+
 FLOAT, INT, BOOL, CHOICE, TEXT, VECTOR = "float", "int", "bool", "choice", "string", "vector"
 
 
@@ -326,6 +332,28 @@ SECTIONS: tuple[Section, ...] = (
     section("rates", "autopilot", "Loop rates.",
             num("control_hz", "outer loop (zero-order hold between ticks)", 100.0, Range(1.0, 2000.0), "Hz"),
             num("inner_hz", "inner loop, an integer multiple of control_hz", 100.0, Range(1.0, 2000.0), "Hz")),
+    section("realtime", "autopilot", "How a real-time run is scheduled and waits for its deadlines "
+                                     "(autopilot.runtime.realtime; docs/BENCHMARKS.md \"Real time: loop timing\"). "
+                                     "Lockstep runs, ticked by the vehicle's frames, ignore it.",
+            Param("cpu", INT, "pin the process to this CPU (os.sched_setaffinity; auv-autopilot --cpu); -1 = "
+                              "not pinned. A CPU the process may not use is an error", -1, Range(-1, 1023)),
+            Param("priority", INT, "real-time priority under `policy` (auv-autopilot --rt-priority); 0 = the "
+                                   "time-sharing policy. Refused by the kernel (no CAP_SYS_NICE): one warning at "
+                                   "start-up and the time-sharing policy", 0, Range(0, 99)),
+            choice("policy", "real-time scheduling policy for priority > 0: SCHED_FIFO or SCHED_RR",
+                   RT_POLICIES, "fifo"),
+            flag("lock_memory", "mlockall: keep every page of the process in memory (refused: a warning)", False),
+            choice("timer", "what the loops sleep on: a Linux timerfd wakes within tens of us of its time, "
+                            "asyncio's timer up to 1 ms late (timerfd falls back to it, with a warning, where "
+                            "there is none)", TIMERS, "timerfd"),
+            num("spin_margin", "time before a deadline at which sleeping gives way to spinning on the clock; it "
+                               "must cover the timer's lateness (with asyncio's timer above 1e-3)",
+                2e-4, Range(0.0, 0.01), "s"),
+            flag("busy_spin", "spin without yielding to the event loop (other tasks wait up to spin_margin; "
+                              "false: they run during the spin and may delay the tick)", False),
+            flag("gc_freeze", "gc.freeze() when the loops start: the garbage collector no longer walks the "
+                              "start-up heap (imports, configuration)", True),
+            required=False),
     section("failsafe", "autopilot", "Failsafe timeouts (docs/autopilot.md, \"Clocks and timeouts\") and the "
                                      "vehicle's limits: depth, range, loss of control (docs/autopilot.md, "
                                      "\"Failsafes and recovery\").",

@@ -44,7 +44,8 @@ from autopilot.runtime.boot import BootReport
 from autopilot.runtime.clock import LockstepClock, WallClock
 from autopilot.runtime.ground import GroundSegment
 from autopilot.runtime.loops import ControlLoops
-from autopilot.runtime.scheduler import LockstepScheduler, RealTimeScheduler
+from autopilot.runtime import realtime
+from autopilot.runtime.scheduler import LockstepScheduler
 from autopilot.runtime.status import StatusPrinter
 from autopilot.runtime.tick_log import TickLogWriter
 from autopilot.runtime.vehicle_link import VehicleLink
@@ -101,7 +102,9 @@ class AutopilotApp:
             self.scheduler = LockstepScheduler(clock)
         else:
             clock = self.wall
-            self.scheduler = RealTimeScheduler(self.wall)
+            self.scheduler, timer_warning = realtime.scheduler(config.realtime, self.wall)
+            if timer_warning is not None:
+                log.warning(timer_warning)
         fs = config.failsafes
         self.link = VehicleLink(StateInput(period=config.rates.control_dt), self.wall, clock,
                                 lockstep=options.lockstep, link_timeout=fs.link_timeout,

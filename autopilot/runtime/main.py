@@ -17,6 +17,7 @@ from autopilot.links.gcs.link import DEFAULT_GCS_URL
 from autopilot.links.gcs.signing import SigningError, SigningSetup, TimestampStore, load_key
 from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_saved_parameters
 from autopilot.mission.trajectory_file import load_trajectory_mission
+from autopilot.runtime import realtime
 from autopilot.runtime.app import AppOptions, AutopilotApp
 from autopilot.runtime.boot import RunMarker, StateDirectoryInUse, boot_report
 from autopilot.vehicle_file import DEFAULT_VEHICLE_NAME, read_vehicle_file
@@ -58,6 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--vehicle-id", type=int, default=1, help="MAVLink system id / Zenoh key prefix auv/<id> (default 1)")
     ap.add_argument("--status-interval", type=float, default=1.0, metavar="S",
                     help="seconds of wall time between JSON status lines on stdout (0: none; default 1)")
+    r = ap.add_argument_group("real time ([realtime] of the configuration, docs/config.md; ignored in lockstep)")
+    r.add_argument("--cpu", type=int, metavar="N", help="pin the process to CPU N (realtime.cpu; -1: not pinned)")
+    r.add_argument("--rt-priority", type=int, metavar="N",
+                   help="SCHED_FIFO priority 1..99 (realtime.priority; 0: time-sharing). Refused by the kernel: "
+                        "a warning, and the time-sharing policy")
     g = ap.add_argument_group("ground station (docs/gcs.md)")
     g.add_argument("--gcs", action="append", metavar="URL",
                    help="GCS link, a pymavlink connection string; repeatable (default udpout:127.0.0.1:14550, "
@@ -125,6 +131,8 @@ def main(argv=None) -> int:
         profiles = profiles_for(config_file, vehicle.profiles)
         saved = load_saved_parameters(files.params)    # a damaged file: its previous copy, else defaults
         overrides = dict(saved.value or {})
+        if realtime_flags(args):         # checked by their declarations, like the file's values
+            base = base.with_values(realtime_flags(args))
         if args.profile is not None:     # the command line wins over a saved CTL_PROFILE
             base = base.with_values({PROFILE_PARAM: args.profile})
             overrides.pop(PROFILE_SPEC.name, None)
@@ -140,6 +148,14 @@ def main(argv=None) -> int:
         return marker.stopped(2)
     for line in start_report(files, applied, legacy_files(config_file)):
         log.warning(line) if line.startswith("WARNING") else log.info(line)
+    if not args.lockstep:
+        try:
+            lines = realtime.apply(config.realtime)
+        except realtime.RealTimeError as exc:
+            print(f"auv-autopilot: configuration error: realtime.cpu: {exc}", file=sys.stderr)
+            return marker.stopped(2)
+        for line in lines:
+            log.warning(line) if line.startswith("WARNING") else log.info(f"real time: {line}")
     try:
         signing, timestamp_problem = signing_setup(args, files)
     except SigningError as exc:
@@ -174,6 +190,12 @@ def main(argv=None) -> int:
         return marker.stopped(2)
     except KeyboardInterrupt:
         return marker.stopped(0)
+
+
+def realtime_flags(args) -> dict[str, int]:
+    """The [realtime] values --cpu and --rt-priority lay over the configuration file."""
+    return {key: value for key, value in (("realtime.cpu", args.cpu), ("realtime.priority", args.rt_priority))
+            if value is not None}
 
 
 def signing_setup(args, files) -> tuple[SigningSetup, str | None]:

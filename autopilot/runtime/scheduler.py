@@ -15,9 +15,13 @@ Two schedulers, same use:
     await sched.run()                          # until sched.stop()
 
 `RealTimeScheduler` runs all loops from one asyncio task on wall-clock deadlines: it sleeps
-with asyncio.sleep until `spin` s (1.5 ms) before the earliest deadline, then yields with
-asyncio.sleep(0) until it (asyncio's timers have about 1 ms granularity here); other tasks
-and readers keep running while it spins. `notify_state` does nothing there.
+on its timer until `margin` s before the earliest deadline, then spins on the clock until it
+(autopilot.runtime.clock.wait_until), yielding to the event loop so other tasks and readers
+keep running, or busy. With asyncio's timer (about 1 ms late by design) the margin must be
+above 1 ms; with a timerfd it only covers the wake-up latency ([realtime] in the
+configuration, docs/BENCHMARKS.md "Real time: loop timing"). It can freeze the start-up heap
+out of the garbage collector's reach when it starts (`gc_freeze`), so a full collection
+walks only what the loops allocate. `notify_state` does nothing there.
 
 `LockstepScheduler` has no timers: its ticks are the arrivals of state frames.
 `notify_state(t)` advances the lockstep clock to the frame's time and runs every loop whose
@@ -32,15 +36,16 @@ does not wait); a callback that raises stops `run()` with that exception.
 from __future__ import annotations
 
 import asyncio
+import gc
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.runtime.clock import Clock, LockstepClock, WallClock
+from autopilot.runtime.clock import AsyncioTimer, Clock, LockstepClock, Timer, WallClock, wait_until
 
-SPIN_S = 1.5e-3           # s before a deadline at which sleeping gives way to yielding
+SPIN_S = 1.5e-3           # s before a deadline at which asyncio's timer gives way to spinning
 HISTORY = 8192            # ticks of lateness / work time kept for the statistics
 _EPS = 1e-9               # s: lockstep deadlines within this of a frame time count as reached
 
@@ -152,9 +157,16 @@ class _Scheduler:
 class RealTimeScheduler(_Scheduler):
     """All loops on wall-clock deadlines from one asyncio task."""
 
-    def __init__(self, clock: Clock | None = None, *, spin: float = SPIN_S):
+    def __init__(self, clock: Clock | None = None, *, spin: float = SPIN_S, timer: Timer | None = None,
+                 busy: bool = False, gc_freeze: bool = False):
+        """`spin`: the margin in s before a deadline at which sleeping on `timer` (default
+        asyncio's) gives way to spinning, `busy` without yielding; `gc_freeze`: gc.freeze()
+        when run() starts."""
+        if not (math.isfinite(spin) and spin >= 0):
+            raise ValueError(f"spin margin must be a non-negative number of seconds, got {spin!r}")
         super().__init__(clock or WallClock())
-        self.spin = spin
+        self.spin, self.busy, self.gc_freeze = spin, busy, gc_freeze
+        self.timer = timer if timer is not None else AsyncioTimer()
 
     def add(self, name: str, period: float | None, callback: Callable[[Tick], None]) -> None:
         if period is None:
@@ -162,27 +174,29 @@ class RealTimeScheduler(_Scheduler):
         super().add(name, period, callback)
 
     async def sleep_until(self, deadline: float) -> None:
-        """Sleep on asyncio's timer until `spin` s before, then yield until the deadline."""
-        while (remaining := deadline - self.clock.now()) > 0:
-            if remaining > self.spin:
-                await asyncio.sleep(remaining - self.spin)
-            else:
-                await asyncio.sleep(0)
+        """Sleep on the timer until `spin` s before, then spin until the deadline."""
+        await wait_until(deadline, self.clock, self.timer, self.spin, busy=self.busy)
 
     async def run(self, start: float | None = None) -> None:
         """Tick every loop until stop(); the first deadline of every loop is `start`
         (default: now), so loops with commensurate periods stay in phase."""
         if not self._loops:
             raise ValueError("no loop to run: add() at least one")
+        if self.gc_freeze:
+            gc.collect()
+            gc.freeze()
         t0 = self.clock.now() if start is None else start
         for loop in self._loops:
             loop.start, loop.k = t0, 0
-        while not self._stopped.is_set():
-            await self.sleep_until(min(loop.next_deadline() for loop in self._loops))
-            for loop in self._loops:
-                now = self.clock.now()
-                if loop.next_deadline() <= now:
-                    loop.tick(now, self.clock)
+        try:
+            while not self._stopped.is_set():
+                await self.sleep_until(min(loop.next_deadline() for loop in self._loops))
+                for loop in self._loops:
+                    now = self.clock.now()
+                    if loop.next_deadline() <= now:
+                        loop.tick(now, self.clock)
+        finally:
+            self.timer.close()
 
 
 class LockstepScheduler(_Scheduler):
