@@ -40,7 +40,7 @@ import numpy as np
 
 from autopilot.config import DEFAULT_AUTOPILOT
 from autopilot.runtime.tick_log import read_tick_log
-from auv_tools.sitl_pair import Flight, FlightSpec
+from auv_tools.sitl_pair import ChildFailed, Flight, FlightSpec
 
 RATIO = re.compile(r"auv-sim: stopped .* at t=([\d.]+) s after \d+ steps, ([\d.]+) s wall \(x([\d.]+)\)")
 
@@ -89,13 +89,23 @@ def real_time_once(inner_hz: float, duration: float, out: Path, settings: dict, 
                       log=out / f"rt_{inner_hz:g}.auvlog", status_interval=1.0, autopilot_args=rt_args)
     flight = Flight(spec)
     with flight:
-        flight.finish(timeout=duration + 60)
+        try:
+            flight.finish(timeout=duration + 60)
+        except ChildFailed:
+            # under load auv-sim can take longer than Flight's 5 s to exit after its stop line, and is
+            # then killed: that flight still counts; any other failure does not
+            sim_out = flight.sim.text("stdout") + flight.sim.text("stderr")
+            if flight.autopilot.proc.poll() != 0 or "auv-sim: stopped" not in sim_out:
+                raise
     _, cols = read_tick_log(spec.log)
     statuses = [s for _, s in flight.autopilot.status_lines()]
     inner = statuses[-1]["loops"]["inner"]
     rates = [s["rate_hz"] for s in statuses[1:-1]]
     warnings = [line for line in flight.autopilot.text("stderr").splitlines() if "WARNING" in line]
-    return {**lateness_row(np.asarray(cols["late_us"])), "missed": inner["missed"], "overruns": inner["overruns"],
+    t, missed = np.asarray(cols["t"]), np.asarray(cols["missed"])
+    first = missed[np.searchsorted(t, t[0] + 1.0)] if len(t) and t[-1] >= t[0] + 1.0 else missed[-1]
+    return {**lateness_row(np.asarray(cols["late_us"])), "missed": inner["missed"], "missed_first_s": int(first),
+            "overruns": inner["overruns"],
             "rate_median": statistics.median(rates) if rates else float("nan"),
             "failsafes": sorted({s["failsafe"] for s in statuses}), "warnings": warnings}
 
@@ -172,8 +182,9 @@ def real_time_table(args, out: Path) -> None:
             r = real_time_once(hz, duration, out, settings, flags)
             notes.update(r["warnings"])
             extra = f"{r['rate_median']:.1f} | {', '.join(r['failsafes'])}"
+        missed = f"{r['missed']}" + (f" ({r['missed_first_s']})" if "missed_first_s" in r else "")
         print(f"| {name} | {'empty, 400' if hz is None else f'{hz:g}'} Hz | {duration:g} | {r['ticks']} | "
-              f"{r['p50']:.0f} / {r['p99']:.0f} / {r['p999']:.0f} / {r['max']:.0f} | {r['missed']} | "
+              f"{r['p50']:.0f} / {r['p99']:.0f} / {r['p999']:.0f} / {r['max']:.0f} | {missed} | "
               f"{r['overruns']} | {extra} | {before} → {load()} |", flush=True)
     for note in sorted(notes):
         print(f"# {note}")

@@ -348,9 +348,9 @@ SECTIONS: tuple[Section, ...] = (
                             "there is none)", TIMERS, "timerfd"),
             num("spin_margin", "time before a deadline at which sleeping gives way to spinning on the clock; it "
                                "must cover the timer's lateness (with asyncio's timer above 1e-3)",
-                2e-4, Range(0.0, 0.01), "s"),
+                5e-4, Range(0.0, 0.01), "s"),
             flag("busy_spin", "spin without yielding to the event loop (other tasks wait up to spin_margin; "
-                              "false: they run during the spin and may delay the tick)", False),
+                              "false: they run during the spin and may delay the tick)", True),
             flag("gc_freeze", "gc.freeze() when the loops start: the garbage collector no longer walks the "
                               "start-up heap (imports, configuration)", True),
             required=False),

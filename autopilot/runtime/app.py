@@ -222,14 +222,19 @@ class AutopilotApp:
                 "transport": self.opt.transport}
 
     def _warm_up(self) -> None:
-        """Run the control law once on a dummy state before the link opens, so loading the
-        compiled kernels does not stall the first real frames (the vehicle would re-send)."""
+        """Run the control law once on a dummy state before the link opens, through the kernels
+        the loops call (outer and inner, or step), so loading them does not stall the first real
+        frames (the vehicle would re-send; a real-time loop would miss ~0.1 s of deadlines)."""
         dummy = StateFrame(0, 0, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]),
                            np.zeros(3))
         controller = self.core.controller
         reference = self.mission.reference if self.mission is not None else CircleReference()
-        controller.step(controller.initial_state(), self.core.measurement(dummy), reference.sample(0.0),
-                        self.config.rates.control_dt)
+        meas, ref, dt = self.core.measurement(dummy), reference.sample(0.0), self.config.rates.control_dt
+        if self.core.multirate:
+            setpoint, state, diag = controller.outer(controller.initial_state(), meas, ref, dt)
+            controller.inner(state, meas, setpoint, 1.0 / self.config.rates.inner_hz, diag)
+        else:
+            controller.step(controller.initial_state(), meas, ref, dt)
 
     async def _stop_after(self, seconds: float) -> None:
         await asyncio.sleep(seconds)
