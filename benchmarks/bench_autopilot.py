@@ -6,14 +6,16 @@ two processes on loopback (auv_tools/sitl_pair.py), the paper scenario.
     the simulator's own (simulated time / wall time of its loop, start-up excluded) and the
     whole flight's wall time including both processes' start-up is shown beside it.
 (b) Real time: --rt-duration s of real-time flight over MAVLink with the inner loop at 400 Hz,
-    --rt-short s for every other row (100 Hz, and the "before" rows) (a temporary copy of the autopilot config with [rates]
-    inner_hz and [realtime] changed), once with the old scheduling ("before": time-sharing,
-    asyncio's timer, 1.5 ms yield-spin, gc as is) and once with --rt-args (default pinned to
-    CPU 1 at SCHED_FIFO 50, timerfd, [realtime] defaults): tick lateness (start − absolute
-    deadline) p50/p99/p99.9/max from the log's late_us column, missed deadlines and overruns
-    from the autopilot's last status line, `uptime` before and after each. Next to them the
-    floor of the same run: an empty 400 Hz + 100 Hz RealTimeScheduler in a child process with
-    the same [realtime] settings and no control work, --floor-duration s.
+    --rt-short s for every other row (100 Hz, and the "before" rows); a temporary copy of the
+    autopilot config with [rates] inner_hz and [realtime] changed. Once with --rt-args (default
+    pinned to CPU 1 at SCHED_FIFO 50) and the [realtime] defaults (timerfd, 0.5 ms busy spin,
+    gc.freeze), once with the old scheduling ("before": time-sharing, asyncio's timer, 1.5 ms
+    yield-spin, gc as is). Tick lateness (start − absolute deadline) p50/p99/p99.9/max from the
+    log's late_us column; missed deadlines and overruns from the autopilot's last status line
+    (in parentheses the missed of the first second: arming, mission start); the 1-minute load
+    average before and after each. Next to them the floor of the same run: an empty 400 Hz +
+    100 Hz RealTimeScheduler in a child process with the same settings and no control work,
+    --floor-duration s.
 
     .venv/bin/python benchmarks/bench_autopilot.py                          # 200 s x 3 each, real time
     .venv/bin/python benchmarks/bench_autopilot.py --skip-lockstep --rt-duration 600   # the 10-minute run
@@ -60,7 +62,7 @@ def lockstep_once(transport: str, duration: float, out: Path) -> dict:
             "flight_ratio": sim_t / wall}
 
 
-BEFORE = {"timer": "asyncio", "spin_margin": 1.5e-3, "gc_freeze": False}
+BEFORE = {"timer": "asyncio", "spin_margin": 1.5e-3, "busy_spin": False, "gc_freeze": False}
 """[realtime] as the scheduler behaved before it had the section (with no --rt-args)."""
 RT_ARGS = "--cpu 1 --rt-priority 50"
 
@@ -162,7 +164,7 @@ def load() -> str:
 def real_time_table(args, out: Path) -> None:
     rt_args = args.rt_args.split()
     print(f"\n# now: [realtime] defaults + {args.rt_args!r}; before: {BEFORE}, no flags", flush=True)
-    print("\n| scheduling | inner loop | s | ticks | lateness p50 / p99 / p99.9 / max µs | missed | overruns | "
+    print("\n| scheduling | inner loop | s | ticks | lateness p50 / p99 / p99.9 / max µs | missed (first s) | overruns | "
           "status rate, median | failsafes | load 1 min before → after |\n|---|---|---|---|---|---|---|---|---|---|",
           flush=True)
     notes = set()
