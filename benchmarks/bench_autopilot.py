@@ -118,11 +118,25 @@ def floor_child(settings: dict, duration: float) -> dict:
 
     from autopilot.config import RealTime
     from autopilot.runtime import realtime
-    from autopilot.runtime.clock import WallClock
+    from autopilot.runtime.clock import Timer, WallClock
 
     rt = RealTime(**settings)
     lines = realtime.apply(rt)
     sched, warning = realtime.scheduler(rt, WallClock())
+    timer, overshoot = sched.timer, []
+
+    class Measured(Timer):
+        """The scheduler's timer, noting how long after its time each wake-up comes."""
+
+        name = timer.name
+
+        async def sleep_until(self, t: float) -> None:
+            await timer.sleep_until(t)
+            overshoot.append(time.monotonic() - t)
+
+        def close(self) -> None:
+            timer.close()
+    sched.timer = Measured()
     late = np.zeros(int(duration * 400) + 8)
     n = [0]
 
@@ -142,7 +156,8 @@ def floor_child(settings: dict, duration: float) -> dict:
     asyncio.run(run())
     stats = sched.stats()[1]
     return {**lateness_row(late[:n[0]]), "missed": stats.missed, "overruns": stats.overruns,
-            "cpu": (time.process_time() - cpu0) / duration, "notes": lines + ([warning] if warning else [])}
+            "cpu": (time.process_time() - cpu0) / duration, "notes": lines + ([warning] if warning else []),
+            "timer_us": np.percentile(np.asarray(overshoot) * 1e6, [50, 99, 99.9]).tolist() if overshoot else []}
 
 
 def floor_once(settings: dict, rt_args: list[str], duration: float) -> dict:
@@ -161,25 +176,45 @@ def load() -> str:
     return "{:.1f}".format(os.getloadavg()[0])
 
 
+def steal_ms(cpu: int | None) -> float:
+    """Time the hypervisor kept this virtual machine's CPU `cpu` (None: all) from running, in
+    ms since boot (/proc/stat's steal column; 0 where there is no such column)."""
+    name = "cpu" if cpu is None else f"cpu{cpu}"
+    try:
+        with open("/proc/stat") as f:
+            for line in f:
+                fields = line.split()
+                if fields[0] == name and len(fields) > 8:
+                    return int(fields[8]) * 1000.0 / os.sysconf("SC_CLK_TCK")
+    except OSError:
+        pass
+    return 0.0
+
+
 def real_time_table(args, out: Path) -> None:
     rt_args = args.rt_args.split()
     print(f"\n# now: [realtime] defaults + {args.rt_args!r}; before: {BEFORE}, no flags", flush=True)
     print("\n| scheduling | inner loop | s | ticks | lateness p50 / p99 / p99.9 / max µs | missed (first s) | overruns | "
-          "status rate, median | failsafes | load 1 min before → after |\n|---|---|---|---|---|---|---|---|---|---|",
+          "status rate, median | failsafes | load 1 min before → after | steal ms (pinned CPU, else all) |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|",
           flush=True)
-    notes = set()
+    notes, timer_lines = set(), []
     rows = [("floor, now", None, args.floor_duration, {}, rt_args),
             ("now", 400.0, args.rt_duration, {}, rt_args),
             ("now", 100.0, args.rt_short, {}, rt_args),
             ("floor, before", None, args.floor_duration, BEFORE, []),
             ("before", 400.0, args.rt_short, BEFORE, []),
             ("before", 100.0, args.rt_short, BEFORE, [])]
+    pinned = int(flags_cpu) if (flags_cpu := dict(zip(rt_args[::2], rt_args[1::2])).get("--cpu")) else None
     for name, hz, duration, settings, flags in rows:
-        before = load()
+        cpu = pinned if flags else None
+        before, steal0 = load(), steal_ms(cpu)
         if hz is None:
             r = floor_once(settings, flags, duration)
             notes.update(r["notes"])
             extra = f"CPU {r['cpu']:.0%} | —"
+            timer_lines.append(f"# {name}: {settings.get('timer', 'timerfd')} timer wakes p50 / p99 / p99.9 "
+                               + " / ".join(f"{x:.0f}" for x in r["timer_us"]) + " µs after its time")
         else:
             r = real_time_once(hz, duration, out, settings, flags)
             notes.update(r["warnings"])
@@ -187,7 +222,9 @@ def real_time_table(args, out: Path) -> None:
         missed = f"{r['missed']}" + (f" ({r['missed_first_s']})" if "missed_first_s" in r else "")
         print(f"| {name} | {'empty, 400' if hz is None else f'{hz:g}'} Hz | {duration:g} | {r['ticks']} | "
               f"{r['p50']:.0f} / {r['p99']:.0f} / {r['p999']:.0f} / {r['max']:.0f} | {missed} | "
-              f"{r['overruns']} | {extra} | {before} → {load()} |", flush=True)
+              f"{r['overruns']} | {extra} | {before} → {load()} | {steal_ms(cpu) - steal0:.0f} |", flush=True)
+    for line in timer_lines:
+        print(line)
     for note in sorted(notes):
         print(f"# {note}")
 
