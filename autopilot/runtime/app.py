@@ -40,11 +40,11 @@ from autopilot.mission.runner import MissionRunner
 from autopilot.mission.store import MissionStore
 from autopilot.mission.trajectory_file import TrajectoryMission
 from autopilot.requests import Event, Severity
+from autopilot.runtime import realtime
 from autopilot.runtime.boot import BootReport
 from autopilot.runtime.clock import LockstepClock, WallClock
 from autopilot.runtime.ground import GroundSegment
 from autopilot.runtime.loops import ControlLoops
-from autopilot.runtime import realtime
 from autopilot.runtime.scheduler import LockstepScheduler
 from autopilot.runtime.status import StatusPrinter
 from autopilot.runtime.tick_log import TickLogWriter
