@@ -256,3 +256,19 @@ def test_command_line_flags_lay_over_the_file_through_the_declarations():
     assert realtime_flags(build_parser().parse_args(["--vehicle-link", "udpin:127.0.0.1:1"])) == {}
     with pytest.raises(ConfigError, match=r"realtime\.priority must be in \[0, 99\], got 120"):
         load_autopilot_config().with_values({"realtime.priority": 120})
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="Linux only")
+def test_the_autopilot_refuses_a_cpu_it_may_not_use_or_a_priority_out_of_range_before_opening_a_link(
+        tmp_path, capsys):
+    from autopilot.runtime.main import main
+    allowed = os.sched_getaffinity(0)
+    cpu = max(allowed) + 1
+    args = ["--vehicle-link", "udpin:127.0.0.1:1", "--state-dir", str(tmp_path / "state")]
+    assert main([*args, "--cpu", str(cpu)]) == 2
+    err = capsys.readouterr().err
+    assert f"realtime.cpu: CPU {cpu} is not one this process may run on" in err, err
+    assert main([*args, "--rt-priority", "120"]) == 2
+    err = capsys.readouterr().err
+    assert "realtime.priority must be in [0, 99], got 120" in err, err
+    assert os.sched_getaffinity(0) == allowed, "the refused start changed the process's CPUs"
