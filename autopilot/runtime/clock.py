@@ -196,7 +196,6 @@ class TimerFd(Timer):
             self.fd = -1
 
 
-
 def make_timer(kind: str) -> tuple[Timer, str | None]:
     """The timer named `kind` (TIMERS), and why another one was used instead (None: it was
     not): a timerfd where the platform has none falls back to asyncio's."""

@@ -15,13 +15,14 @@ Two schedulers, same use:
     await sched.run()                          # until sched.stop()
 
 `RealTimeScheduler` runs all loops from one asyncio task on wall-clock deadlines: it sleeps
-on its timer until `margin` s before the earliest deadline, then spins on the clock until it
-(autopilot.runtime.clock.wait_until), yielding to the event loop so other tasks and readers
-keep running, or busy. With asyncio's timer (about 1 ms late by design) the margin must be
-above 1 ms; with a timerfd it only covers the wake-up latency ([realtime] in the
-configuration, docs/BENCHMARKS.md "Real time: loop timing"). It can freeze the start-up heap
-out of the garbage collector's reach when it starts (`gc_freeze`), so a full collection
-walks only what the loops allocate. `notify_state` does nothing there.
+on its timer until `spin` s (the margin) before the earliest deadline, then spins on the
+clock until it (autopilot.runtime.clock.wait_until), yielding to the event loop so other
+tasks and readers keep running, or busy. With asyncio's timer (about 1 ms late by design) the
+margin must be above 1 ms; with a timerfd it only covers the wake-up latency ([realtime] in
+the configuration, docs/BENCHMARKS.md "Real time: loop timing"). With `gc_freeze` it collects
+once and freezes the start-up heap out of the garbage collector's reach before its first
+deadline, so a later full collection walks only what the loops allocate. `notify_state` does
+nothing there.
 
 `LockstepScheduler` has no timers: its ticks are the arrivals of state frames.
 `notify_state(t)` advances the lockstep clock to the frame's time and runs every loop whose
