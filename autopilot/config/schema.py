@@ -307,6 +307,9 @@ SECTIONS: tuple[Section, ...] = (
             num("rejoin_distance", "a vehicle this far from the virtual reference (a turn it could not "
                                    "follow) is joined again from where it is; 0: never", _JOIN.rejoin_distance,
                 NONNEG, "m"),
+            num("final_turn_rate", "bound on the rate of turn of the closing leg's last ramp, the turn "
+                                   "onto the reference (a finned vehicle: what its fins give at cruise); 0: "
+                                   "half the turn leg's bound", _JOIN.final_turn_rate, Range(0.0, 2.0), "rad/s"),
             required=False),
     section("attitude", "controller", "Attitude protection (autopilot/control/attitude.py): the commanded "
                                       "rates never drive roll or pitch beyond these limits, and bring a "

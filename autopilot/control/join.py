@@ -57,6 +57,7 @@ class JoinParams(NamedTuple):
     speed_min: float = 0.5   # m/s, slowest virtual reference (a vehicle ahead of the reference waits)
     speed_max: float = 2.0   # m/s, fastest virtual reference while it closes (after a turn leg)
     rejoin_distance: float = 0.0  # m, a vehicle this far behind ξ_v is joined again from where it is; 0: never
+    final_turn_rate: float = 0.0  # rad/s, bound on the rate of turn of the closing leg's last ramp; 0: the turn leg's
 
 
 _P = Layout.of(JoinParams).indices()
@@ -69,7 +70,7 @@ def read_join(B):
                       lead=B[_P.lead], turn_rate=B[_P.turn_rate], turn_speed=B[_P.turn_speed],
                       turn_share=B[_P.turn_share], turn_ramp=B[_P.turn_ramp], climb_max=B[_P.climb_max],
                       speed_min=B[_P.speed_min], speed_max=B[_P.speed_max],
-                      rejoin_distance=B[_P.rejoin_distance])
+                      rejoin_distance=B[_P.rejoin_distance], final_turn_rate=B[_P.final_turn_rate])
 
 
 TAU_SPAN = 25.0

@@ -16,7 +16,8 @@ law is not handed ξ_r but a virtual reference ξ_v with its derivatives v_v, a_
    again, whenever the closing speed those bounds allow has moved by more than REPLAN_STEP
    (the reference turning towards the vehicle lets it close faster, or away, slower), and its
    last ramp, which turns the virtual velocity from the closing course onto the reference's,
-   is long enough for that turn to keep within the turn leg's rate bound (final_ramp);
+   is long enough for that turn to keep within the turn leg's rate bound, or `final_turn_rate`
+   (final_ramp; without a turn leg too, when that is set);
 3. done: ξ_v = ξ_r.
 
 Without a turn leg the join starts from the vehicle's own state (issue 6's join). The state
@@ -86,15 +87,30 @@ FINAL_RAMP_SAMPLES = 16
 
 
 @njit(cache=True)
+def final_turn_bound(join, model, limits, U):
+    """Rate of turn (rad/s) the closing leg's last ramp may take at speed U: FINAL_TURN_SHARE of
+    the turn leg's bound min(turn_rate, ω_Munk(U)) with a turn leg, and at most
+    `final_turn_rate` when that is set (a finned vehicle, whose turn is bounded by the fins'
+    lift at speed rather than by a torque limit: on REMUS 100 a 5 s last ramp asked for
+    0.12 rad/s where the fins give 0.071 at full rudder); inf when neither is configured."""
+    omega = math.inf
+    if join.turn_rate > 0.0:
+        omega = FINAL_TURN_SHARE * min(join.turn_rate, munk_turn_rate(U, model, limits.torque_max, join.turn_share))
+    if join.final_turn_rate > 0.0:
+        omega = min(omega, join.final_turn_rate)
+    return omega
+
+
+@njit(cache=True)
 def final_ramp(join, model, limits, xi_r, v_r, a_r, e_hat, D, s0_dot, speed_c):
     """The closing leg's last ramp: at least `ramp`, and long enough that the virtual velocity
     v = v_r − ṡ ê, turning from the closing course onto v_r while ṡ ramps down from speed_c,
-    turns no faster than FINAL_TURN_SHARE · min(turn_rate, ω_Munk(|v|)) (turn.py). Along the
-    ramp v̇ = v̇_r + speed_c S′(x)/T ê, so its rate of turn |v × v̇|/|v|² is at most
+    turns no faster than final_turn_bound(|v|). Along the ramp v̇ = v̇_r + speed_c S′(x)/T ê,
+    so its rate of turn |v × v̇|/|v|² is at most
     (|v × v̇_r| + speed_c S′ |v × ê| / T) / |v|². v_r and v̇_r are those of the reference
     predicted to the ramp (turn.predict_reference: a circle keeps turning), not those of now,
     which is when the closing leg is planned, 20–30 s before it ends."""
-    if join.turn_rate <= 0.0:
+    if join.turn_rate <= 0.0 and join.final_turn_rate <= 0.0:
         return 0.0
     vv_r = v_r @ v_r
     w = cross(v_r, a_r) / vv_r if vv_r > 1e-12 else np.zeros(3)
@@ -111,8 +127,7 @@ def final_ramp(join, model, limits, xi_r, v_r, a_r, e_hat, D, s0_dot, speed_c):
             vv = v @ v
             if vv < 1e-12:
                 continue
-            omega = FINAL_TURN_SHARE * min(join.turn_rate,
-                                           munk_turn_rate(math.sqrt(vv), model, limits.torque_max, join.turn_share))
+            omega = final_turn_bound(join, model, limits, math.sqrt(vv))
             c_ref = cross(v, cross(w, v_ref))
             c_e = cross(v, e_hat)
             spare = omega * vv - math.sqrt(c_ref @ c_ref)
@@ -192,7 +207,10 @@ def _engage(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r):
     Jn[_J.elapsed] = 0.0
     if join.turn_rate <= 0.0:                                   # straight from the vehicle's state
         w0 = R @ V + join.lead * R[:, 0] - v_r
-        _start_close(Jn, 0.0, xi - xi_r, w0, np.zeros(3), np.zeros(3), 0.0, join.speed, 0.0)
+        e0 = xi - xi_r
+        D = math.sqrt(e0 @ e0)
+        ramp_down = final_ramp(join, model, limits, xi_r, v_r, a_r, e0 / D, D, 0.0, join.speed) if D > 1e-9 else 0.0
+        _start_close(Jn, 0.0, e0, w0, np.zeros(3), np.zeros(3), 0.0, join.speed, ramp_down)
     elif not on_track(xi, R, xi_r, v_r):
         _start_turn(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r)
     else:                                                       # from its own velocity, at least `lead`
