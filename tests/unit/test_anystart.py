@@ -220,6 +220,30 @@ def test_final_ramp_keeps_the_turn_onto_the_reference_within_the_rate_bound():
     assert on_circle != pytest.approx(T), "the circle's turn by the time of the ramp counts"
 
 
+def test_final_turn_rate_bounds_the_last_ramp_without_a_turn_leg():
+    """A finned vehicle (REMUS 100's `tuned`: no turn leg, final_turn_rate) gets a last ramp
+    whose turn stays within final_turn_rate, planned when the join engages; without the bound
+    the join keeps its `ramp` (final_ramp 0), as before."""
+    join = JOIN_P._replace(turn_rate=0.0, final_turn_rate=0.045, speed=0.5, ramp=5.0)
+    v_r, a_r, xi_r = np.array([1.5, 0.0, 0.0]), np.zeros(3), np.zeros(3)
+    e_hat = np.array([-0.3, 0.95, 0.0]) / np.linalg.norm([-0.3, 0.95])
+    T = final_ramp(join, MODEL, LIMITS, xi_r, v_r, a_r, e_hat, 25.0, 0.0, join.speed)
+    assert T > 2.0 * join.ramp, "the bound, not the 5 s ramp, sets the last ramp"
+    xs = np.linspace(0.0, 1.0, 2001)
+    prof = [closing_profile(x * T, join.speed * T / 2, join.speed, 1e-9, join.speed, T) for x in xs]
+    v = np.array([v_r - p[1] * e_hat for p in prof])
+    a = np.array([-p[2] * e_hat for p in prof])
+    rate = np.linalg.norm(np.cross(v, a), axis=1) / np.linalg.norm(v, axis=1) ** 2
+    assert rate.max() <= join.final_turn_rate * 1.02 and rate.max() > 0.9 * join.final_turn_rate, rate.max()
+    assert final_ramp(join._replace(final_turn_rate=0.0), MODEL, LIMITS, xi_r, v_r, a_r, e_hat, 25.0, 0.0,
+                      join.speed) == 0.0
+    xi, R, V = xi_r + 25.0 * e_hat, np.eye(3), np.array([1.5, 0.0, 0.0])
+    J = virtual_reference(join, MODEL, LIMITS, np.zeros(JOIN.size), xi, R, V, xi_r, v_r, a_r, np.zeros(3), 0.01)[4]
+    assert J[J_I.leg] == CLOSE_LEG
+    assert J[J_I.ramp_down] == pytest.approx(final_ramp(join, MODEL, LIMITS, xi_r, v_r, a_r, e_hat, 25.0, 0.0,
+                                                        join.speed))
+
+
 # -- attitude protection ------------------------------------------------------------------
 GUARD = AttitudeGuard(roll_max=math.radians(20.0), pitch_max=math.radians(30.0), k_roll=1.0, k_pitch=1.0)
 
