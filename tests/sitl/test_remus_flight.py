@@ -43,7 +43,7 @@ from simulator.vehicle import load_vehicle  # noqa: E402
 
 REMUS = read_vehicle_file("remus100")
 CONFIG = load_autopilot_config(REMUS.autopilot)
-DURATION = 250.0           # s: the tuned profile settles within 0.1 m after ~205 s (docs/controller.md)
+DURATION = 250.0           # s: the tuned profile settles within 0.1 m after ~208 s (docs/controller.md)
 TOLERANCE_M = 1e-3         # MAVLink: float32 state and channels on the wire
 FIN_CHANNELS = slice(1, 5)     # output channels 2-5: the fins (docs/sim-link.md, "Actuator channels")
 PACED = 10.0               # simulated s per wall s for the mission: 0.2 s of telemetry lag is 3 m at 1.5 m/s
