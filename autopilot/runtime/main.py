@@ -17,6 +17,7 @@ from autopilot.links.gcs.link import DEFAULT_GCS_URL
 from autopilot.links.gcs.signing import SigningError, SigningSetup, TimestampStore, load_key
 from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_saved_parameters
 from autopilot.mission.trajectory_file import load_trajectory_mission
+from autopilot.runtime import realtime
 from autopilot.runtime.app import AppOptions, AutopilotApp
 from autopilot.runtime.boot import RunMarker, StateDirectoryInUse, boot_report
 from autopilot.vehicle_file import DEFAULT_VEHICLE_NAME, read_vehicle_file
@@ -41,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "(user/password, TLS); see docs/zenoh-link.md, \"Authentication\"")
     ap.add_argument("--lockstep", action="store_true",
                     help="tick once per state frame on the vehicle's clock (with auv-sim run --lockstep)")
+    ap.add_argument("--busy-poll", action="store_true",
+                    help="with --lockstep: poll the vehicle link in a spin instead of sleeping until a frame comes: "
+                         "the fastest lockstep, at the cost of one core kept busy (with auv-sim run --busy-poll)")
     ap.add_argument("--vehicle", default=DEFAULT_VEHICLE_NAME, metavar="NAME|FILE",
                     help="the vehicle flown: a name of config/vehicles/ (paper, remus100) or a vehicle file; "
                          "its [vehicle] table names the autopilot configuration and the profiles "
@@ -58,6 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--vehicle-id", type=int, default=1, help="MAVLink system id / Zenoh key prefix auv/<id> (default 1)")
     ap.add_argument("--status-interval", type=float, default=1.0, metavar="S",
                     help="seconds of wall time between JSON status lines on stdout (0: none; default 1)")
+    r = ap.add_argument_group("real time ([realtime] of the configuration, docs/config.md; ignored in lockstep)")
+    r.add_argument("--cpu", type=int, metavar="N", help="pin the process to CPU N (realtime.cpu; -1: not pinned)")
+    r.add_argument("--rt-priority", type=int, metavar="N",
+                   help="SCHED_FIFO priority 1..99 (realtime.priority; 0: time-sharing). Refused by the kernel: "
+                        "a warning, and the time-sharing policy")
     g = ap.add_argument_group("ground station (docs/gcs.md)")
     g.add_argument("--gcs", action="append", metavar="URL",
                    help="GCS link, a pymavlink connection string; repeatable (default udpout:127.0.0.1:14550, "
@@ -96,6 +105,10 @@ def main(argv=None) -> int:
     if args.duration is not None and not args.duration > 0:
         print("auv-autopilot: --duration must be positive", file=sys.stderr)
         return 2
+    if args.busy_poll and not args.lockstep:
+        print("auv-autopilot: --busy-poll goes with --lockstep (in real time the loops' deadlines need the "
+              "event loop, which a spin would hold for up to 1 ms at a time)", file=sys.stderr)
+        return 2
     sysid = args.sysid if args.sysid is not None else args.vehicle_id
     try:
         vehicle = read_vehicle_file(args.vehicle)
@@ -125,6 +138,8 @@ def main(argv=None) -> int:
         profiles = profiles_for(config_file, vehicle.profiles)
         saved = load_saved_parameters(files.params)    # a damaged file: its previous copy, else defaults
         overrides = dict(saved.value or {})
+        if realtime_flags(args):         # checked by their declarations, like the file's values
+            base = base.with_values(realtime_flags(args))
         if args.profile is not None:     # the command line wins over a saved CTL_PROFILE
             base = base.with_values({PROFILE_PARAM: args.profile})
             overrides.pop(PROFILE_SPEC.name, None)
@@ -140,6 +155,14 @@ def main(argv=None) -> int:
         return marker.stopped(2)
     for line in start_report(files, applied, legacy_files(config_file)):
         log.warning(line) if line.startswith("WARNING") else log.info(line)
+    if not args.lockstep:
+        try:
+            lines = realtime.apply(config.realtime)
+        except realtime.RealTimeError as exc:
+            print(f"auv-autopilot: configuration error: realtime.cpu: {exc}", file=sys.stderr)
+            return marker.stopped(2)
+        for line in lines:
+            log.warning(line) if line.startswith("WARNING") else log.info(f"real time: {line}")
     try:
         signing, timestamp_problem = signing_setup(args, files)
     except SigningError as exc:
@@ -157,7 +180,7 @@ def main(argv=None) -> int:
             return marker.stopped(2)
     options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, faults=args.faults,
                          zenoh_config=args.zenoh_config,
-                         lockstep=args.lockstep,
+                         lockstep=args.lockstep, busy_poll=args.busy_poll,
                          vehicle_id=args.vehicle_id, arm=args.arm, log_path=args.log,
                          status_interval=args.status_interval, duration=args.duration,
                          gcs_urls=(args.gcs or ([] if args.gcs_trusted else [DEFAULT_GCS_URL])) + args.gcs_trusted,
@@ -174,6 +197,12 @@ def main(argv=None) -> int:
         return marker.stopped(2)
     except KeyboardInterrupt:
         return marker.stopped(0)
+
+
+def realtime_flags(args) -> dict[str, int]:
+    """The [realtime] values --cpu and --rt-priority lay over the configuration file."""
+    return {key: value for key, value in (("realtime.cpu", args.cpu), ("realtime.priority", args.rt_priority))
+            if value is not None}
 
 
 def signing_setup(args, files) -> tuple[SigningSetup, str | None]:

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
+import time
 from typing import Callable
 
 import numpy as np
@@ -30,6 +32,7 @@ from autopilot.vehicle.state_input import StateInput, Verdict
 log = logging.getLogger("auv.autopilot")
 
 OnState = Callable[[StateFrame, bool, "float | None"], None]
+BUSY_SLICE = 1e-3   # s of busy-polling between two turns of the event loop
 
 
 class VehicleLink:
@@ -48,6 +51,7 @@ class VehicleLink:
         self._answered_usec: int | None = None
         self._last_answer: ActuatorFrame | None = None
         self._fd: int | None = None
+        self._watching = False                    # read through asyncio's add_reader (not busy-polled)
         self.answers = 0                          # frames answered (status line's loop rate)
 
     # -- VehicleView ------------------------------------------------------------------------------
@@ -77,9 +81,25 @@ class VehicleLink:
 
     def watch(self) -> None:
         """Read the transport from the running event loop whenever it is readable."""
+        self._watching = True
         self._watch(self.transport.fileno())
 
+    async def spin(self, stop: asyncio.Event) -> None:
+        """Busy-poll (--busy-poll): read the transport in a tight loop that yields the CPU
+        between reads (sched_yield), and to the event loop (GCS links, housekeeping) every
+        BUSY_SLICE s, until `stop` is set."""
+        clock = time.perf_counter
+        poll = self.poll
+        yield_cpu = os.sched_yield      # an idle core returns at once; a loaded one runs the vehicle meanwhile
+        while not stop.is_set():
+            end = clock() + BUSY_SLICE
+            while clock() < end:
+                poll()
+                yield_cpu()
+            await asyncio.sleep(0)
+
     def unwatch(self) -> None:
+        self._watching = False
         if self._fd is not None:
             asyncio.get_running_loop().remove_reader(self._fd)
             self._fd = None
@@ -104,7 +124,7 @@ class VehicleLink:
             if isinstance(frame, StateFrame):
                 self._on_frame(frame)
         fd = transport.fileno()
-        if fd != self._fd:  # tcpin: the listening socket became the accepted connection
+        if self._watching and fd != self._fd:  # tcpin: the listening socket became the accepted connection
             self._watch(fd)
 
     def _on_frame(self, frame: StateFrame) -> None:
