@@ -76,21 +76,25 @@ def test_turn_leg_is_a_bounded_rate_path_with_consistent_derivatives():
 
 
 def test_closing_speed_is_the_largest_on_its_grid_within_the_speed_and_climb_bounds():
-    """ṡ is searched on a grid of speed / SPEED_STEPS: it meets each bound and is within one
-    step of it, so a bound that binds is what sets the closing speed."""
+    """ṡ is searched on the grid speed·k / SPEED_STEPS: it is the largest grid point whose
+    closing velocity v_r − ṡ ê keeps each bound, so a bound that binds sets the closing speed."""
     v_r = np.array([1.0, 0.0, 0.0])
-    step = 2.0 / SPEED_STEPS
+    grid = [2.0 * k / SPEED_STEPS for k in range(1, SPEED_STEPS + 1)]
+
+    def largest(ok):
+        return max(s for s in grid if ok(s))
+
     behind = np.array([-1.0, 0.0, 0.0])                          # ê: the vehicle is behind
-    s = closing_speed(v_r, behind, 2.0, JOIN_P.speed_min, 1.8, JOIN_P.climb_max)
-    assert 1.8 - step < 1.0 + s <= 1.8 + 1e-9, "a vehicle behind catches up at speed_max"
-    below = np.array([0.0, 0.0, 1.0])                            # 10 m deep: climbs at most climb_max
-    s = closing_speed(v_r, below, 2.0, JOIN_P.speed_min, 3.0, JOIN_P.climb_max)
-    assert math.tan(JOIN_P.climb_max) - step < s <= math.tan(JOIN_P.climb_max) + 1e-9
+    assert closing_speed(v_r, behind, 2.0, JOIN_P.speed_min, 1.8, JOIN_P.climb_max) == \
+        largest(lambda s: 1.0 + s <= 1.8), "a vehicle behind catches up at speed_max"
+    below = np.array([0.0, 0.0, 1.0])                            # deep: climbs at most climb_max
+    assert closing_speed(v_r, below, 2.0, JOIN_P.speed_min, 3.0, JOIN_P.climb_max) == \
+        largest(lambda s: s <= math.tan(JOIN_P.climb_max)), "a deep offset closes at the climb limit"
     ahead = np.array([1.0, 0.0, 0.0])
-    s = closing_speed(v_r, ahead, 2.0, JOIN_P.speed_min, 3.0, JOIN_P.climb_max)
-    assert 1.0 - s == pytest.approx(JOIN_P.speed_min), "a vehicle ahead waits at speed_min, it does not reverse"
+    assert closing_speed(v_r, ahead, 2.0, JOIN_P.speed_min, 3.0, JOIN_P.climb_max) == \
+        largest(lambda s: 1.0 - s >= JOIN_P.speed_min), "a vehicle ahead waits at speed_min, it does not reverse"
     beside = np.array([0.0, 1.0, 0.0])                           # no bound binds: the closing speed's own
-    assert closing_speed(v_r, beside, 2.0, JOIN_P.speed_min, 3.0, JOIN_P.climb_max) == pytest.approx(2.0)
+    assert closing_speed(v_r, beside, 2.0, JOIN_P.speed_min, 3.0, JOIN_P.climb_max) == grid[-1]
 
 
 # -- the sequence: turn leg, join, reference ----------------------------------------------

@@ -121,12 +121,21 @@ def test_make_timer_names_its_fallback():
         make_timer("hpet")
 
 
+def test_a_platform_without_timerfd_gets_asyncios_timer_and_the_reason(monkeypatch):
+    import autopilot.runtime.clock as clock
+
+    def no_timerfd():
+        raise OSError("this C library has no timerfd_create (a Linux interface)")
+    monkeypatch.setattr(clock, "TimerFd", no_timerfd)
+    timer, why = make_timer("timerfd")
+    assert isinstance(timer, AsyncioTimer)
+    assert why == ("no timerfd here (this C library has no timerfd_create (a Linux interface)): "
+                   "asyncio's timer, up to 1 ms late, is used")
+
+
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="Linux only")
 def test_timerfd_wakes_at_its_absolute_time_and_closes():
-    try:
-        timer = TimerFd()
-    except OSError as exc:
-        pytest.skip(f"no timerfd here: {exc}")
+    timer = TimerFd()                         # Linux has had timerfd since 2.6.25: none is a failure
     import time
 
     async def main():
