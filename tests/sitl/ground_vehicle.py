@@ -6,10 +6,12 @@ config/ nor the operator's state directory."""
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 from pathlib import Path
 
+from autopilot.mission.items import LOCAL_SCALE, mavlink2
 from auv_tools.sitl_pair import Flight, FlightSpec, free_port
 from simulator.scenario import SCENARIO_DIR
 
@@ -55,3 +57,22 @@ class GroundVehicle:
 def auv(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
     """Run the `auv` command as an operator would; its exit code, stdout and stderr."""
     return subprocess.run([*AUV, *args], capture_output=True, text=True, timeout=timeout, cwd=REPO)
+
+
+def check_waypoints_reached(stdout: str, sent, tolerance_m: float, context: str) -> list[int]:
+    """What `auv start --wait` printed: every NAV_WAYPOINT of the mission `sent` reported
+    reached, in order, each within `tolerance_m` of the item (its N/E position at the report).
+    Returns the waypoints' sequence numbers; `context` goes into the failure messages."""
+    reached = [line.split() for line in stdout.splitlines() if line.startswith("reached item ")]
+    seqs = [int(words[2]) for words in reached]
+    waypoints = [i.seq for i in sent if i.command == mavlink2.MAV_CMD_NAV_WAYPOINT]
+    assert [s for s in seqs if s in waypoints] == waypoints, \
+        f"wanted MISSION_ITEM_REACHED for {waypoints} in order, got {seqs}\n{context}"
+    for words in reached:
+        seq = int(words[2])
+        if seq not in waypoints:
+            continue
+        north, east = float(words[words.index("N") + 1]), float(words[words.index("E") + 1])
+        miss = math.hypot(north - sent[seq].x / LOCAL_SCALE, east - sent[seq].y / LOCAL_SCALE)
+        assert miss < tolerance_m, f"item {seq} reported reached {miss:.1f} m away from it: {' '.join(words)}"
+    return waypoints

@@ -6,14 +6,12 @@ upload and a rejected parameter keep what was in force and exit 1 with the right
 from __future__ import annotations
 
 import json
-import math
 
 import pytest
 
-from autopilot.mission.items import LOCAL_SCALE, mavlink2
 from auv_tools import missions as mf
 from auv_tools.sitl_pair import free_port
-from ground_vehicle import REPO, GroundVehicle, auv
+from ground_vehicle import REPO, GroundVehicle, auv, check_waypoints_reached
 
 BOX = REPO / "config" / "missions" / "box.toml"
 REACH_TOLERANCE_M = 8.0     # acceptance radius (3 m) + the wall-clock lag of 5 Hz telemetry in lockstep
@@ -74,20 +72,7 @@ def test_cli_uploads_flies_and_reports_every_waypoint_in_order(paced_vehicle, tm
     ok(auv("arm", *url), "arm")
     ok(auv("mode", "auto", *url), "mode auto")
     run = ok(auv("start", "--wait", "--wait-timeout", "300", *url, timeout=360), "start --wait")
-    reached = [line for line in run.stdout.splitlines() if line.startswith("reached item ")]
-    seqs = [int(line.split()[2]) for line in reached]
-    waypoints = [i.seq for i in sent if i.command == mavlink2.MAV_CMD_NAV_WAYPOINT]
-    assert [s for s in seqs if s in waypoints] == waypoints, \
-        f"wanted MISSION_ITEM_REACHED for {waypoints} in order, got {seqs}\n{run.stderr}\n{vehicle.tails()}"
-    for line in reached:
-        seq = int(line.split()[2])
-        if seq not in waypoints:
-            continue
-        words = line.split()
-        north, east = float(words[words.index("N") + 1]), float(words[words.index("E") + 1])
-        item = sent[seq]
-        miss = math.hypot(north - item.x / LOCAL_SCALE, east - item.y / LOCAL_SCALE)
-        assert miss < REACH_TOLERANCE_M, f"item {seq} reported reached {miss:.1f} m away from it: {line}"
+    check_waypoints_reached(run.stdout, sent, REACH_TOLERANCE_M, f"{run.stderr}\n{vehicle.tails()}")
 
     snap = json.loads(ok(auv("monitor", "--once", "--json", "--listen", "1.5", *url), "monitor --once").stdout)
     assert snap["armed"] is True and snap["mode"] in ("loiter", "auto"), f"after the mission: {snap['mode']}, armed {snap['armed']}"

@@ -18,7 +18,6 @@ the vehicle bus, the simulator applies them through its wiring and actuator mode
 
 from __future__ import annotations
 
-import math
 import os
 import threading
 
@@ -31,13 +30,12 @@ from pymavlink import mavutil  # noqa: E402
 from autopilot.config import load_autopilot_config  # noqa: E402
 from autopilot.config.profiles import load_profiles  # noqa: E402
 from autopilot.links.gcs.params import save_overrides  # noqa: E402
-from autopilot.mission.items import LOCAL_SCALE, mavlink2  # noqa: E402
 from autopilot.vehicle_file import read_vehicle_file  # noqa: E402
 from auv_tools import missions as mf  # noqa: E402
 from auv_tools.offline.closed_loop import run_closed_loop  # noqa: E402
 from auv_tools.offline.logs import read_log_record  # noqa: E402
 from auv_tools.sitl_pair import Flight, FlightSpec, free_port  # noqa: E402
-from ground_vehicle import auv  # noqa: E402
+from ground_vehicle import auv, check_waypoints_reached  # noqa: E402
 from simulator.scenario import load_scenario  # noqa: E402
 from simulator.vehicle import load_vehicle  # noqa: E402
 
@@ -190,18 +188,7 @@ def test_a_lawnmower_uploaded_over_mavlink_flies_on_remus(remus_vehicle, tmp_pat
             "--heading", "60", "--depth", "5", "-o", str(plan), "--upload", *url), "mission lawnmower --upload")
     sent = mf.read_mission(plan)
     run = _ok(auv("start", "--arm", "--auto", "--wait", "--wait-timeout", "400", *url, timeout=460), "start")
-    reached = [line for line in run.stdout.splitlines() if line.startswith("reached item ")]
-    seqs = [int(line.split()[2]) for line in reached]
-    waypoints = [i.seq for i in sent if i.command == mavlink2.MAV_CMD_NAV_WAYPOINT]
-    assert len(waypoints) >= 3 and [s for s in seqs if s in waypoints] == waypoints, (
-        f"wanted MISSION_ITEM_REACHED for {waypoints} in order, got {seqs}\n{run.stderr}\n"
-        f"{flight.autopilot.tail(20)}")
-    for line in reached:
-        seq = int(line.split()[2])
-        if seq not in waypoints:
-            continue
-        words = line.split()
-        north, east = float(words[words.index("N") + 1]), float(words[words.index("E") + 1])
-        miss = math.hypot(north - sent[seq].x / LOCAL_SCALE, east - sent[seq].y / LOCAL_SCALE)
-        assert miss < REACH_TOLERANCE_M, f"item {seq} reported reached {miss:.1f} m away from it: {line}"
+    waypoints = check_waypoints_reached(run.stdout, sent, REACH_TOLERANCE_M,
+                                        f"{run.stderr}\n{flight.autopilot.tail(20)}")
+    assert len(waypoints) >= 3, f"the lawnmower has {len(waypoints)} waypoints"
     assert flight.autopilot.alive() and flight.sim.alive(), flight.autopilot.tail(20)
