@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import select
+import sys
 import tempfile
 import time
 from collections import defaultdict
@@ -119,6 +120,8 @@ class Pair:
 def autopilot_parts(timers: Timers, pair: Pair) -> None:
     """The parts of the autopilot's step that exist in this version of the code."""
     app, link = pair.app, pair.app.link
+    core_module = sys.modules[type(app.core).__module__]
+    state_input_module = sys.modules[type(link.state_input).__module__]
     candidates = [
         ("autopilot: whole poll (read → answer → log row)", link, "poll"),
         ("autopilot: transport recv (read + decode)", link.transport, "recv"),
@@ -127,6 +130,10 @@ def autopilot_parts(timers: Timers, pair: Pair) -> None:
         ("autopilot: validate (StateInput.classify)", link.state_input, "classify"),
         ("autopilot: supervisor.on_state", app.supervisor, "on_state"),
         ("autopilot: scheduler (notify_state, loops inside)", app.scheduler, "notify_state"),
+        ("autopilot:   state check (checked_state, compiled)", state_input_module, "checked_state"),
+        ("autopilot: core.outer_inner_tick (reference, both loops in one compiled call)", app.core,
+         "outer_inner_tick"),
+        ("autopilot:   outer_inner_into (the compiled call)", core_module, "outer_inner_into"),
         ("autopilot: core.outer_tick (measurement, reference, outer law)", app.core, "outer_tick"),
         ("autopilot: core.inner_tick (inner law, frame)", app.core, "inner_tick"),
         ("autopilot:   measurement", app.core, "_measurement"),

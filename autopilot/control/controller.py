@@ -34,7 +34,7 @@ from autopilot.control.reference import ReferenceSample
 from autopilot.control.allocation import NONE as NO_ALLOCATION
 from autopilot.control.rejoin import JOIN, virtual_reference
 from autopilot.control.saturation import clip_axis, saturation_stage
-from autopilot.geometry import cross
+from autopilot.geometry import cross, quat_to_rot
 
 DIAG = Layout([
     ("xi_tilde", 3, "m"),              # ξ − ξ_r
@@ -321,6 +321,48 @@ def _inner_packed(P, A, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
     S_next[_S.I_Omega] = I_Omega_next
     finite = np.isfinite(T) and np.all(np.isfinite(Gamma))
     return T, Gamma, flags, S_next, finite, act
+
+
+TICK = Layout([
+    ("T_cmd", 1, "N"),                 # the outer loop's T, before saturation (OuterOutput)
+    ("Omega_d", 3, "rad/s"),           # its Ω_d and Ω̇_d
+    ("Omega_d_dot", 3, "rad/s²"),
+    ("thrust", 1, "N"),                # the saturated (and allocated) command (ActuatorCommand)
+    ("torque", 3, "N·m"),
+    ("thrust_n", 1, ""),               # T / T_max and Γ_i / Γ_max,i: the ActuatorFrame's
+    ("torque_n", 3, ""),
+])
+"""What `outer_inner_into` writes for the caller, besides the state, DIAG, flags and actuators."""
+_T = TICK.indices()
+
+
+@njit(cache=True)
+def outer_inner_into(P, A, S, xi, q, V, Omega, xi_r, v_r, a_r, j_r, dt_outer, dt_inner, since_outer,
+                     thrust_max, torque_max, out, diag, flags, act):
+    """The outer tick, then the inner tick and the saturation stage of one frame, in one
+    compiled call: `_outer_packed` then `_inner_packed` as ControlCore.outer_tick and
+    inner_tick call them (Ω_d carried forward by `since_outer`), so the numbers are theirs.
+    It writes into the caller's preallocated arrays: S (in place: the state after both loops,
+    or after the outer loop alone when the command is not finite), `out` (laid out by TICK),
+    diag (DIAG), flags (int8) and act; True when the command is finite."""
+    R = quat_to_rot(q)
+    T_cmd, Omega_d, Omega_d_dot, S_outer, d = _outer_packed(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r,
+                                                            dt_outer)
+    T, Gamma, fl, S_inner, finite, a = _inner_packed(P, A, S_outer, R, V, Omega, T_cmd,
+                                                     Omega_d + Omega_d_dot * since_outer, Omega_d_dot,
+                                                     dt_inner, d)
+    S[:] = S_inner if finite else S_outer
+    out[_T.T_cmd] = T_cmd
+    out[_T.Omega_d] = Omega_d
+    out[_T.Omega_d_dot] = Omega_d_dot
+    out[_T.thrust] = T
+    out[_T.torque] = Gamma
+    out[_T.thrust_n] = T / thrust_max
+    out[_T.torque_n] = Gamma / torque_max
+    diag[:] = d
+    flags[:] = fl
+    act[:] = a
+    return finite
 
 
 class OuterOutput(NamedTuple):

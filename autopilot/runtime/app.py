@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import signal
 import time
 from dataclasses import dataclass, field
@@ -45,7 +46,7 @@ from autopilot.runtime.boot import BootReport
 from autopilot.runtime.clock import LockstepClock, WallClock
 from autopilot.runtime.ground import GroundSegment
 from autopilot.runtime.loops import ControlLoops
-from autopilot.runtime.scheduler import LockstepScheduler
+from autopilot.runtime.scheduler import LockstepScheduler, lockstep_deadline
 from autopilot.runtime.status import StatusPrinter
 from autopilot.runtime.tick_log import TickLogWriter
 from autopilot.runtime.vehicle_link import VehicleLink
@@ -120,6 +121,8 @@ class AutopilotApp:
         self.loops = ControlLoops(self.core, self.supervisor, self.link, self.scheduler)
         self.scheduler.add("outer", config.rates.control_dt, self.loops.outer)
         self.scheduler.add("inner", 1.0 / config.rates.inner_hz, self.loops.inner)
+        if options.lockstep:        # a frame where both loops are due: one compiled call for both
+            self.scheduler.fuse("outer", "inner", self.loops.outer_inner)
         self.link.on_state = self._on_state
         self.link.hold = lambda frame: self.core.zero(frame).frame
         if options.lockstep:
@@ -227,16 +230,23 @@ class AutopilotApp:
                 "transport": self.opt.transport}
 
     def _warm_up(self) -> None:
-        """Run one tick of the path the loops will run (outer and inner for a multi-rate law,
-        step() for a single-rate one), on a throwaway core and a dummy state, before the link
-        opens: compiling or loading the kernels must not stall the first real frames (the
-        vehicle would re-send) nor warm a kernel the loops never call."""
+        """Run one frame of the path the loops will run (the state check, then outer and inner
+        apart, and both in one call at a lockstep frame where both are due, for a multi-rate
+        law; step() for a single-rate one), on a throwaway core and a dummy state, before the
+        link opens: compiling or loading the kernels must not stall the first real frames (the
+        vehicle would re-send)."""
         dummy = StateFrame(0, 0, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]),
                            np.zeros(3))
+        StateInput(period=self.config.rates.control_dt).classify(dummy)
         reference = self.mission.reference if self.mission is not None else CircleReference()
         core = ControlCore(self.core.controller, reference, self.core.limits)
         core.arm()
-        core.tick(dummy, self.config.rates.control_dt)
+        dt = self.config.rates.control_dt
+        core.outer_tick(dummy, dt)
+        core.inner_tick(dummy, dt)
+        if self.opt.lockstep:
+            lockstep_deadline(0.0, 0.0, 0, dt, math.nan)
+            core.outer_inner_tick(dummy, dt, dt)
 
     async def _stop_after(self, seconds: float) -> None:
         await asyncio.sleep(seconds)

@@ -59,15 +59,31 @@ class ControlLoops:
             self._work_start = time.perf_counter()
         self.supervisor.check_state_age()
         result = self.core.inner_tick(frame, tick.dt, since_outer=max(0.0, tick.now - self._outer_time))
+        self._answered(frame, result, tick.now, tick.deadline)
+
+    def outer_inner(self, t: float, outer_dt: float, inner_deadline: float, inner_dt: float) -> None:
+        """Lockstep, a frame where both loops are due (LockstepScheduler.fuse): `outer` then
+        `inner` in one pass, the two loops and the saturation in one compiled call
+        (ControlCore.outer_inner_tick)."""
+        frame = self.link.frame
+        if frame is None:
+            return
+        self._work_start = time.perf_counter()
+        self.supervisor.check_state_age()
+        result = self.core.outer_inner_tick(frame, outer_dt, inner_dt)
+        self._outer_time = t
+        self._answered(frame, result, t, inner_deadline)
+
+    def _answered(self, frame, result: TickResult, now: float, deadline: float) -> None:
         # The answer goes out first: the vehicle steps while the limits and the log row are done
         # (neither changes this answer; what they decide acts from the next tick on).
         self.link.answer(frame, result.frame)
         self.supervisor.after_tick()
         if self.log is not None:
-            self._write_row(frame, result, tick)
+            self._write_row(frame, result, now, deadline)
         self._work_start = None
 
-    def _write_row(self, s, r: TickResult, tick: Tick) -> None:
+    def _write_row(self, s, r: TickResult, now: float, deadline: float) -> None:
         row = self.log.row
         row[_R.t] = s.time_usec * 1e-6
         np.concatenate((s.xi, r.reference.xi if r.reference is not None else _NO_REFERENCE, s.q, s.V, s.Omega),
@@ -79,10 +95,10 @@ class ControlLoops:
         overruns, missed = self.scheduler.counters(1)
         # work is wall time on either clock: in lockstep the vehicle clock stands still meanwhile
         row[_R.work_us] = (time.perf_counter() - self._work_start) * 1e6 if self._work_start is not None else 0.0
-        row[_R.late_us] = (tick.now - tick.deadline) * 1e6
+        row[_R.late_us] = (now - deadline) * 1e6
         row[_R.overruns] = overruns
         row[_R.missed] = missed
         c = self.link.state_input.counters
-        row[_R.frames] = (c.lost, c.duplicate, c.out_of_order, c.invalid, c.future, self.link.stats.get("malformed", 0))
+        row[_R.frames] = (c.lost, c.duplicate, c.out_of_order, c.invalid, c.future, self.link.malformed)
         row[_R.diag] = r.diag.values if r.diag is not None else np.nan
         self.log.commit()

@@ -44,12 +44,28 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from autopilot.runtime.clock import AsyncioTimer, Clock, LockstepClock, Timer, WallClock, wait_until
 
 SPIN_S = 1.5e-3           # s before a deadline at which asyncio's timer gives way to spinning
 HISTORY = 8192            # ticks of lateness / work time kept for the statistics
 _EPS = 1e-9               # s: lockstep deadlines within this of a frame time count as reached
+
+
+@njit(cache=True)
+def lockstep_deadline(t, start, k, period, prev):
+    """(due, k, d_k, dt) of a periodic lockstep loop at frame time t: due when its next deadline
+    start + k·period is reached (within _EPS), k then skipped to the latest deadline passed,
+    dt = d_k − prev (the period for the first tick: prev NaN). The per-tick arithmetic of
+    LockstepScheduler, shared with the compiled campaign loop (auv_tools/offline/compiled_loop.py)."""
+    if start + k * period > t + _EPS:
+        return False, k, 0.0, 0.0
+    latest = math.floor((t - start + _EPS) / period)
+    if latest > k:
+        k = latest
+    deadline = start + k * period
+    return True, k, deadline, (period if math.isnan(prev) else deadline - prev)
 
 
 class Tick(NamedTuple):
@@ -60,6 +76,10 @@ class Tick(NamedTuple):
     deadline: float   # s, d_k on the scheduler's clock
     now: float        # s, when the tick started (= frame time in lockstep)
     dt: float         # s, d_k minus the previous tick's deadline (period, more after a skip)
+
+
+FusedCallback = Callable[[float, float, float, float], None]
+"""LockstepScheduler.fuse's callback: (t, first loop's dt, second loop's deadline, its dt)."""
 
 
 @dataclass(frozen=True)
@@ -118,6 +138,28 @@ class _Loop:
         self.prev_deadline = deadline
         self.k += 1
         if self.period is not None and t_end > self.deadline(self.k) + eps:
+            self.overruns += 1
+
+    def lockstep_due(self, t: float) -> tuple[bool, int, float, float]:
+        """lockstep_deadline of this loop at frame time t (a loop without a period is due at
+        every frame); nothing is changed."""
+        if self.period is None:
+            return True, self.k, t, (self.period if self.prev_deadline is None else t - self.prev_deadline)
+        return lockstep_deadline(t, self.start, self.k, self.period,
+                                 math.nan if self.prev_deadline is None else self.prev_deadline)
+
+    def lockstep_ran(self, t: float, k: int, deadline: float) -> None:
+        """The counters of the lockstep tick at t of deadline d_k (as `tick` keeps them; the
+        vehicle's clock stands still during the work, so it took no time)."""
+        if k > self.k:
+            self.missed += k - self.k
+        i = self.ticks % HISTORY
+        self._lateness[i] = t - deadline
+        self._work[i] = 0.0
+        self.ticks += 1
+        self.prev_deadline = deadline
+        self.k = k + 1
+        if self.period is not None and t > self.start + self.k * self.period + _EPS:
             self.overruns += 1
 
     def stats(self) -> LoopStats:
@@ -213,16 +255,51 @@ class LockstepScheduler(_Scheduler):
     def __init__(self, clock: LockstepClock):
         super().__init__(clock)
         self.clock: LockstepClock = clock
+        self._fused: tuple[_Loop, _Loop, FusedCallback] | None = None
+
+    def fuse(self, first: str, second: str, callback: FusedCallback) -> None:
+        """At a frame where loops `first` and `second` (added in that order, one after the
+        other) are both due, call `callback(t, first_dt, second_deadline, second_dt)` once
+        instead of their two callbacks: one crossing into compiled code for both control loops
+        (ControlLoops.outer_inner). Each loop's counters are kept as if they had ticked apart."""
+        names = [loop.name for loop in self._loops]
+        if first not in names or second not in names or names.index(second) != names.index(first) + 1:
+            raise ValueError(f"cannot fuse loops {first!r} and {second!r}: add them one after the other first")
+        self._fused = (self._loops[names.index(first)], self._loops[names.index(second)], callback)
 
     def notify_state(self, t: float) -> None:
-        """Advance the clock to `t` and run, in order, every loop whose deadline it reached;
-        the first frame (and the first after `new_epoch`) sets every loop's start."""
+        """Advance the clock to `t` and run, in order, every loop whose deadline it reached
+        (a fused pair due together in one call); the first frame (and the first after
+        `new_epoch`) sets every loop's start."""
         self.clock.advance_to(t)
-        for loop in self._loops:
+        fused = self._fused
+        loops = self._loops
+        for loop in loops:
             if loop.start is None:
                 loop.start, loop.k = t, 0
-            if loop.period is None or loop.next_deadline() <= t + _EPS:
-                loop.tick(t, self.clock, _EPS)
+        for loop in loops:
+            if fused is not None and loop is fused[1]:
+                continue                         # ticked with or after the first of the pair
+            due, k, deadline, dt = loop.lockstep_due(t)
+            if fused is not None and loop is fused[0]:
+                second = fused[1]
+                due2, k2, deadline2, dt2 = second.lockstep_due(t)
+                if due and due2:
+                    fused[2](t, dt, deadline2, dt2)
+                    loop.lockstep_ran(t, k, deadline)
+                    second.lockstep_ran(t, k2, deadline2)
+                    continue
+                if due:
+                    self._tick(loop, t, k, deadline, dt)
+                if due2:
+                    self._tick(second, t, k2, deadline2, dt2)
+            elif due:
+                self._tick(loop, t, k, deadline, dt)
+
+    @staticmethod
+    def _tick(loop: _Loop, t: float, k: int, deadline: float, dt: float) -> None:
+        loop.callback(Tick(k, deadline, t, dt))
+        loop.lockstep_ran(t, k, deadline)
 
     def new_epoch(self, t: float) -> None:
         """The vehicle's clock restarted: reset the clock to `t` and restart every loop's

@@ -75,6 +75,11 @@ class VehicleLink:
         """The transport's own counters (malformed frames, foreign systems)."""
         return dict(self.transport.stats) if self.transport is not None else {}
 
+    @property
+    def malformed(self) -> int:
+        """The transport's count of malformed frames (the log's column), without copying `stats`."""
+        return self.transport.stats.get("malformed", 0) if self.transport is not None else 0
+
     # -- frames in ----------------------------------------------------------------------------------
     def attach(self, transport: Transport) -> None:
         self.transport = transport

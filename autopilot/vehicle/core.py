@@ -19,8 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.control.controller import (ActuatorCommand, Diagnostics, Measurement, OuterOutput,
-                                          TrackingController)
+from autopilot.control.allocation import N_ACTUATORS
+from autopilot.control.controller import (N_DIAG, TICK, ActuatorCommand, Diagnostics, Measurement, OuterOutput,
+                                          TrackingController, outer_inner_into)
 from autopilot.control.params import Limits
 from autopilot.control.reference import Reference, ReferenceSample
 from autopilot.geometry import quat_to_rot
@@ -46,6 +47,9 @@ class TickResult:
     state: StateFrame | None = None   # the state frame this tick answered
 
 
+_T = TICK.indices()
+
+
 class ControlCore:
     def __init__(self, controller: TrackingController, reference: Reference | None,
                  limits: Limits, time_origin: float | None = 0.0):
@@ -53,6 +57,7 @@ class ControlCore:
         self.reference = reference
         self.limits = limits
         self._torque_max = np.asarray(limits.torque_max, dtype=float)
+        self._thrust_max = float(limits.thrust_max)
         self.time_origin = time_origin   # s on the vehicle clock; None = at the first armed tick
         self._fixed_origin = time_origin
         self.armed = False
@@ -65,6 +70,16 @@ class ControlCore:
         self.last_result: TickResult | None = None
         self._measured: tuple[StateFrame, Measurement] | None = None   # the outer and inner tick of a frame share one
         self.reference_epoch = 0     # counts the references flown: +1 at each retarget and reset
+        # outer_inner_tick's preallocated outputs, rewritten by every such tick: what a tick
+        # returns (its command, diagnostics, frame) is read before the next one, never kept
+        self._out = np.zeros(TICK.size)
+        self._diag_out = Diagnostics(np.zeros(N_DIAG))
+        self._flags_out = np.zeros(4, dtype=np.int8)
+        self._act_out = np.zeros(N_ACTUATORS)
+        self._torque_out = self._out[TICK.slice("torque")]
+        self._torque_n_out = self._out[TICK.slice("torque_n")]
+        self._Omega_d_out = self._out[TICK.slice("Omega_d")]
+        self._Omega_d_dot_out = self._out[TICK.slice("Omega_d_dot")]
 
     @property
     def multirate(self) -> bool:
@@ -119,6 +134,7 @@ class ControlCore:
         self.controller = controller
         self.limits = controller.params.limits
         self._torque_max = np.asarray(self.limits.torque_max, dtype=float)
+        self._thrust_max = float(self.limits.thrust_max)
 
     def set_controller(self, controller) -> None:
         """Another controller (a profile switch, disarmed): its own state, started fresh."""
@@ -186,10 +202,40 @@ class ControlCore:
         self.last_result = result
         return result
 
+    def outer_inner_tick(self, frame: StateFrame, dt_outer: float, dt_inner: float,
+                         since_outer: float = 0.0) -> TickResult:
+        """outer_tick, then inner_tick, on a frame where both loops are due: for a multi-rate
+        law one compiled call (controller.outer_inner_into) with the same arithmetic, so the
+        flight is the same bit for bit, without the Python objects between the two loops."""
+        controller = self.controller
+        if type(controller) is not TrackingController:
+            self.outer_tick(frame, dt_outer)
+            return self.inner_tick(frame, dt_inner, since_outer)
+        if not self.active:
+            return self.zero(frame)
+        ref = self._reference_at(frame.time_usec * 1e-6)
+        out = self._out
+        finite = outer_inner_into(controller._P, controller._A, self.state.x, frame.xi, frame.q, frame.V,
+                                  frame.Omega, ref.xi, ref.v, ref.a, ref.j, dt_outer, dt_inner, since_outer,
+                                  self._thrust_max, self._torque_max, out, self._diag_out.values,
+                                  self._flags_out, self._act_out)
+        self._ref = ref
+        self._diag = diag = self._diag_out
+        self._setpoint = OuterOutput(float(out[_T.T_cmd]), self._Omega_d_out, self._Omega_d_dot_out)
+        if not finite:
+            self.failsafe = Failsafe.CONTROLLER
+            return self.zero(frame)
+        actuators = controller.actuators
+        act = None if actuators is None else self._act_out
+        command = ActuatorCommand(float(out[_T.thrust]), self._torque_out, self._flags_out, act)
+        sent = ActuatorFrame(frame.time_usec, float(out[_T.thrust_n]), self._torque_n_out, self.armed,
+                             None if actuators is None else actuators.outputs(act))
+        result = self.last_result = TickResult(sent, command, ref, diag, frame)
+        return result
+
     def tick(self, frame: StateFrame, dt: float) -> TickResult:
         """Outer and inner loop at one rate."""
-        self.outer_tick(frame, dt)
-        return self.inner_tick(frame, dt)
+        return self.outer_inner_tick(frame, dt, dt)
 
     def _frame(self, frame: StateFrame, command: ActuatorCommand) -> ActuatorFrame:
         actuators = getattr(self.controller, "actuators", None)

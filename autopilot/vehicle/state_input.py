@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from autopilot.frames import StateFrame
 
@@ -35,14 +36,34 @@ QUAT_TOLERANCE = 1e-3
 RESYNC_FRAMES = 3           # consistent future frames in a row that move the reference forward
 
 
-def _finite(*vectors) -> bool:
-    """Whether every value of the vectors is finite: scalar checks over Python floats, a few
-    times cheaper per frame than concatenating into one array for np.isfinite."""
-    isfinite = math.isfinite
-    for v in vectors:
-        if not all(map(isfinite, v.tolist() if isinstance(v, np.ndarray) else v)):
+@njit(cache=True)
+def _finite(a) -> bool:
+    """Every value a number (np.all(np.isfinite(a)) without the temporary)."""
+    for v in a:
+        if not math.isfinite(v):
             return False
     return True
+
+
+@njit(cache=True)
+def checked_state(xi, q, V, Omega):
+    """(valid, renormalised, q to use) of a state frame's values: valid when every value is
+    finite and |q| is within QUAT_TOLERANCE of 1; q/|q| when |q| is not exactly 1 (then
+    `renormalised`), else q itself. The per-frame arithmetic of `StateInput.classify`, shared
+    with the compiled campaign loop (auv_tools/offline/compiled_loop.py)."""
+    if not (_finite(xi) and _finite(q) and _finite(V) and _finite(Omega)):
+        return False, False, q
+    qn = math.sqrt(q @ q)          # |q| of 1e308 is inf: invalid
+    if abs(qn - 1.0) > QUAT_TOLERANCE:
+        return False, False, q
+    if qn != 1.0:
+        return True, True, q / qn
+    return True, False, q
+
+
+def _f64(v) -> np.ndarray:
+    """A frame's vector as the float64 array checked_state takes (the transports' already are)."""
+    return v if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=np.float64)
 
 
 class Verdict(enum.Enum):
@@ -84,18 +105,12 @@ class StateInput:
     def classify(self, frame: StateFrame, now: float | None = None) -> tuple[Verdict, StateFrame | None]:
         """(verdict, the frame to use: renormalised quaternion) — None when dropped. `now`: wall
         time (s) of arrival, for the real-time future check."""
-        q = np.asarray(frame.q, dtype=float)
-        if not _finite(frame.xi, q, frame.V, frame.Omega):
+        valid, renormalised, q = checked_state(_f64(frame.xi), _f64(frame.q), _f64(frame.V), _f64(frame.Omega))
+        if not valid:
             self.counters.invalid += 1
             return Verdict.INVALID, None
-        with np.errstate(over="ignore"):        # |q| of 1e308 is inf: invalid, no warning
-            qn = math.sqrt(float(q @ q))
-        if abs(qn - 1.0) > QUAT_TOLERANCE:
-            self.counters.invalid += 1
-            return Verdict.INVALID, None
-        if qn != 1.0:
-            frame = StateFrame(frame.time_usec, frame.epoch, frame.xi, q / qn, frame.V, frame.Omega,
-                               frame.lockstep)
+        if renormalised:
+            frame = StateFrame(frame.time_usec, frame.epoch, frame.xi, q, frame.V, frame.Omega, frame.lockstep)
         last = self.last
         if last is None or frame.epoch != last.epoch or \
                 frame.time_usec < last.time_usec - self.restart_jump * 1e6:

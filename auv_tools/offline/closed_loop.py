@@ -104,7 +104,8 @@ class LockstepAutopilot:
     """What `auv-autopilot --lockstep` does with each state frame, without the transport, the
     ground segment and the log (autopilot/runtime: its frame handling and its outer and inner
     loop callbacks): validate the frame (StateInput), let the lockstep scheduler run the loops
-    that are due on it (outer, then inner, dt from their deadlines), and answer with the
+    that are due on it (outer, then inner, dt from their deadlines; both in one compiled call
+    at a frame where both are due), and answer with the
     control core's ActuatorFrame. Armed from the start, flying `reference` from vehicle time 0."""
 
     def __init__(self, controller: Controller, reference: Reference, limits: Limits, rates: Rates):
@@ -114,6 +115,7 @@ class LockstepAutopilot:
         self.scheduler = LockstepScheduler(LockstepClock())
         self.scheduler.add("outer", rates.control_dt, self._outer)
         self.scheduler.add("inner", 1.0 / rates.inner_hz, self._inner)
+        self.scheduler.fuse("outer", "inner", self._outer_inner)
         self._frame: StateFrame | None = None
         self._outer_time = 0.0
         self._result: TickResult | None = None
@@ -124,6 +126,10 @@ class LockstepAutopilot:
 
     def _inner(self, tick: Tick) -> None:
         self._result = self.core.inner_tick(self._frame, tick.dt, max(0.0, tick.now - self._outer_time))
+
+    def _outer_inner(self, t: float, outer_dt: float, inner_deadline: float, inner_dt: float) -> None:
+        self._result = self.core.outer_inner_tick(self._frame, outer_dt, inner_dt)
+        self._outer_time = t
 
     def answer(self, frame: StateFrame) -> tuple[StateFrame | None, TickResult | None]:
         """(the frame as the controller saw it, the inner tick's result); (None, None) for a

@@ -6,21 +6,26 @@ same frame sequence runs inside one compiled call, composed of the kernels that 
 
     simulated vehicle   state frame: body_velocity (simulator.integrator) at the current of
                         the period's start; RK4 `integrate` for one period with the input held
-    StateInput          the finite and quaternion-norm checks, the renormalised quaternion
-    lockstep scheduler  outer, then inner loop, each on its deadlines with dt between them
-    ControlCore         the reference sampled at the frame time (`_circle`), the law's packed
-                        kernels (`_outer_packed`/`_inner_packed`, or `_baseline_tick` at the
-                        outer rate, held by the inner ticks), the controller failsafe on a
-                        non-finite command, the ActuatorFrame's normalisation
+    StateInput          `checked_state`: the finite and quaternion-norm checks, the
+                        renormalised quaternion
+    lockstep scheduler  `lockstep_deadline` of each loop: outer, then inner, each on its
+                        deadlines with dt between them
+    ControlCore         the reference sampled at the frame time (`_circle`); where both loops
+                        are due `outer_inner_into` (both loops, the saturation and the
+                        ActuatorFrame's normalisation in one call, as outer_inner_tick), else
+                        the law's packed kernels (`_outer_packed`/`_inner_packed`, or
+                        `_baseline_tick` at the outer rate, held by the inner ticks); the
+                        controller failsafe on a non-finite command
     actuators           the vehicle's limit of the denormalised command (VehicleModel.limit),
                         or for a finned vehicle the allocation's actuator commands out on the
                         channel map and back through the vehicle's wiring and limits
                         (Actuators.outputs, Remus100Model.command)
 
-No control law is copied: the kernels are the ones the per-tick path calls. What is restated
-is the glue (the scheduler's deadline arithmetic, the frame checks, the normalisation), and
-tests/model/test_compiled_loop.py holds it equal to run_closed_loop bit for bit (record and
-campaign metrics) on the paper scenario and on perturbed campaign cases.
+No control law is copied, nor the per-frame glue around it: the kernels and the glue
+functions are the ones the per-tick path calls. What is restated is the loop's own control
+flow (which call runs when, the controller failsafe), and tests/model/test_compiled_loop.py
+holds it equal to run_closed_loop bit for bit (record and campaign metrics) on the paper
+scenario and on perturbed campaign cases.
 
 What it flies: TrackingController (any law) and BaselineController on the paper's vehicle
 (VehicleModel) or on REMUS 100 with the configuration's [actuators], along a CircleReference,
@@ -39,15 +44,16 @@ from numba import njit
 
 from autopilot.config import Rates
 from autopilot.control.baseline import BaselineController, _baseline_tick
-from autopilot.control.controller import N_DIAG, TrackingController, _inner_packed, _outer_packed
-from autopilot.control.allocation import ACTUATOR_NAMES
+from autopilot.control.controller import (N_DIAG, TICK, TrackingController, _inner_packed, _outer_packed,
+                                          outer_inner_into)
+from autopilot.control.allocation import ACTUATOR_NAMES, N_ACTUATORS
 from autopilot.control.layout import Layout
 from autopilot.control.outputs import Actuators
 from autopilot.control.params import Limits
 from autopilot.control.reference import CircleReference, Reference, _circle
 from autopilot.geometry import quat_to_rot
-from autopilot.runtime.scheduler import _EPS as SCHEDULER_EPS
-from autopilot.vehicle.state_input import QUAT_TOLERANCE
+from autopilot.runtime.scheduler import lockstep_deadline
+from autopilot.vehicle.state_input import checked_state
 from auv_tools.offline.closed_loop import (Controller, RunRecord, as_controller, default_rates, reference_for,
                                            run_closed_loop)
 from simulator import integrator
@@ -101,6 +107,8 @@ FINNED = Layout([
 """A finned vehicle's actuator chain: the autopilot's normalisation (Actuators) and the
 vehicle's channel reading and limits (Remus100Model.command)."""
 
+_T = TICK.indices()
+_TICK_SIZE = TICK.size
 _C = CIRCLE.indices()
 _SV = SERVO.indices()
 _F = FINNED.indices()
@@ -156,18 +164,6 @@ def current_at(C, t):
     if kind == _SLOW:
         return C[_V.velocity] + C[_V.amplitude] * math.sin(2.0 * math.pi * t / C[_V.period] + C[_V.phase])
     return C[_V.velocity].copy()
-
-
-@njit(cache=True)
-def _lockstep_due(t, start, k, period):
-    """(due, k) of one periodic loop of the LockstepScheduler at frame time t: due when its
-    next deadline is reached, k then skipped to the latest deadline passed (_Loop.tick)."""
-    if start + k * period <= t + SCHEDULER_EPS:
-        latest = math.floor((t - start + SCHEDULER_EPS) / period)
-        if latest > k:
-            k = latest
-        return True, k
-    return False, k
 
 
 @njit(cache=True)
@@ -248,13 +244,14 @@ def fly_case(law, P, A, S0, kind, VP, x0, lim, finned, M, F, C, RC, n_frames, pe
     dt_frame = period_us * 1e-6
     rc = RC[_C.rot].copy().reshape((3, 3))
     origin = RC[_C.origin].copy()
-    o_start, o_k, o_prev = 0.0, 0, 0.0
-    i_start, i_k, i_prev = 0.0, 0, 0.0
+    o_start, o_k, o_prev = 0.0, 0, math.nan
+    i_start, i_k, i_prev = 0.0, 0, math.nan
     outer_time = 0.0
     T_cmd, Od, Odd = 0.0, np.zeros(3), np.zeros(3)
     T, Gamma, flags = 0.0, np.zeros(3), np.zeros(4, dtype=np.int8)
-    act = np.zeros(F[_F.channel].shape[0])
+    act = np.zeros(N_ACTUATORS)
     diag = np.zeros(N_DIAG)
+    out = np.zeros(_TICK_SIZE)
     xi_r = np.zeros(3)
     answered = False
     for k in range(n_frames):
@@ -266,45 +263,46 @@ def fly_case(law, P, A, S0, kind, VP, x0, lim, finned, M, F, C, RC, n_frames, pe
         # compiled (and cached) for the frame's arrays
         xi, q, V, Om = x[0:3].copy(), x[3:7].copy(), nu[0:3].copy(), nu[3:6].copy()
         # StateInput.classify: an invalid frame is dropped (run_closed_loop: diverged)
-        if not (_finite(xi) and _finite(q) and _finite(V) and _finite(Om)):
+        valid, _, q = checked_state(xi, q, V, Om)
+        if not valid:
             return k, True
-        qn = math.sqrt(q @ q)
-        if abs(qn - 1.0) > QUAT_TOLERANCE:
-            return k, True
-        if qn != 1.0:
-            q = q / qn
         R = quat_to_rot(q)
-        # the lockstep scheduler: outer loop, then inner loop; the first frame starts both
+        # the lockstep scheduler: outer loop, then inner loop, in one call where both are due;
+        # the first frame starts both
         if k == 0:
             o_start, i_start = t, t
-        o_due, o_k = _lockstep_due(t, o_start, o_k, outer_period)
+        o_due, o_k, o_deadline, o_dt = lockstep_deadline(t, o_start, o_k, outer_period, o_prev)
+        i_due, i_k, i_deadline, i_dt = lockstep_deadline(t, i_start, i_k, inner_period, i_prev)
+        fused = False
         if o_due:
-            deadline = o_start + o_k * outer_period
-            dt = outer_period if k == 0 else deadline - o_prev
             xi_r, v_r, a_r, j_r = _circle(RC[_C.radius], RC[_C.omega], RC[_C.turn], RC[_C.t0], origin, rc,
                                           t - 0.0)
-            if law == TRACKING:
-                T_cmd, Od, Odd, S, diag = _outer_packed(P, S, xi, R, V, Om, xi_r, v_r, a_r, j_r, dt)
+            if law == TRACKING and i_due:
+                if not outer_inner_into(P, A, S, xi, q, V, Om, xi_r, v_r, a_r, j_r, o_dt, i_dt, 0.0, thrust_max,
+                                        torque_max, out, diag, flags, act):
+                    return k, True           # the controller failsafe
+                T_cmd, Od, Odd = out[_T.T_cmd], out[_T.Omega_d].copy(), out[_T.Omega_d_dot].copy()
+                T, Gamma = out[_T.thrust], out[_T.torque].copy()
+                fused = answered = True
+            elif law == TRACKING:
+                T_cmd, Od, Odd, S, diag = _outer_packed(P, S, xi, R, V, Om, xi_r, v_r, a_r, j_r, o_dt)
             else:
-                T, Gamma, flags, S, diag, act = _baseline_tick(P, A, S, xi, R, V, Om, xi_r, v_r, a_r, dt)
+                T, Gamma, flags, S, diag, act = _baseline_tick(P, A, S, xi, R, V, Om, xi_r, v_r, a_r, o_dt)
                 if not (math.isfinite(T) and _finite(Gamma)):
                     return k, True           # the controller failsafe
                 answered = True
             outer_time = t
-            o_prev = deadline
+            o_prev = o_deadline
             o_k += 1
-        i_due, i_k = _lockstep_due(t, i_start, i_k, inner_period)
         if i_due:
-            deadline = i_start + i_k * inner_period
-            dt = inner_period if k == 0 else deadline - i_prev
-            if law == TRACKING:
+            if law == TRACKING and not fused:
                 since_outer = max(0.0, t - outer_time)
                 T, Gamma, flags, S, finite, act = _inner_packed(P, A, S, R, V, Om, T_cmd,
-                                                                Od + Odd * since_outer, Odd, dt, diag)
+                                                                Od + Odd * since_outer, Odd, i_dt, diag)
                 if not finite:
                     return k, True           # the controller failsafe
                 answered = True
-            i_prev = deadline
+            i_prev = i_deadline
             i_k += 1
         if not answered:
             return k, True

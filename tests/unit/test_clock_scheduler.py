@@ -193,3 +193,41 @@ def test_lockstep_run_returns_on_stop():
         sched.stop()
         await asyncio.wait_for(task, 1.0)
     asyncio.run(main())
+
+
+def _lockstep_pair(fused: bool, inner_period: float):
+    """An outer loop at 100 Hz and an inner loop, optionally fused; every call logged."""
+    sched = LockstepScheduler(LockstepClock())
+    log: list[tuple] = []
+    sched.add("outer", 0.01, lambda t: log.append(("outer", t.now, t.deadline, t.dt)))
+    sched.add("inner", inner_period, lambda t: log.append(("inner", t.now, t.deadline, t.dt)))
+    if fused:
+        sched.fuse("outer", "inner", lambda t, odt, ideadline, idt: log.append(
+            ("both", t, odt, ideadline, idt)))
+    return sched, log
+
+
+def test_a_fused_pair_ticks_once_where_both_are_due_with_the_same_deadlines_and_counters():
+    """Frames at 200 Hz with a gap (deadlines stepped over), inner at 400 Hz: where both loops
+    are due the fused callback runs once with the dt and deadline each would have had; elsewhere
+    each loop's own callback; every counter is the unfused scheduler's."""
+    times = [n * 0.005 for n in range(12)] + [0.0875 + n * 0.005 for n in range(8)]
+    for inner_period in (0.01, 0.0025):
+        plain, plain_log = _lockstep_pair(False, inner_period)
+        fused, fused_log = _lockstep_pair(True, inner_period)
+        for t in times:
+            plain.notify_state(t)
+            fused.notify_state(t)
+        expanded = []
+        for entry in fused_log:
+            if entry[0] == "both":
+                _, t, odt, ideadline, idt = entry
+                outer_deadline = next(e[2] for e in plain_log if e[0] == "outer" and e[1] == t)
+                expanded += [("outer", t, outer_deadline, odt), ("inner", t, ideadline, idt)]
+            else:
+                expanded.append(entry)
+        assert expanded == plain_log
+        assert any(e[0] == "both" for e in fused_log)
+        assert fused.stats() == plain.stats() and plain.stats()[0].missed > 0
+    with pytest.raises(ValueError, match="one after the other"):
+        LockstepScheduler(LockstepClock()).fuse("outer", "inner", lambda *a: None)

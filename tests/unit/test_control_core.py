@@ -105,3 +105,36 @@ def test_retarget_restarts_the_join_and_keeps_the_integrators():
     core.retarget(CircleReference(radius=30.0), 0.0)
     assert core.state.join_phase == 0, "a new reference is joined anew"
     assert np.allclose(core.state.I, [0.1, 0.2, 0.3]), "the integrators carry on"
+
+
+def test_outer_and_inner_in_one_call_are_the_two_ticks_bit_for_bit():
+    """ControlCore.outer_inner_tick (one compiled call) against outer_tick then inner_tick on
+    the same frames: state, command, flags, diagnostics and the frame sent are equal, and a
+    non-finite command latches the controller failsafe with the outer loop's state kept."""
+    params = PARAMS._replace(join=PARAMS.join._replace(enabled=True))
+    apart = ControlCore(TrackingController(params), CircleReference(), params.limits)
+    fused = ControlCore(TrackingController(params), CircleReference(), params.limits)
+    for core in (apart, fused):
+        core.arm()
+    rng = np.random.default_rng(15)
+    for k in range(30):
+        q = rng.normal(size=4)
+        f = StateFrame(k * 10_000, 1, rng.normal(size=3) * 5.0, q / np.linalg.norm(q), rng.normal(size=3),
+                       rng.normal(size=3) * 0.3)
+        apart.outer_tick(f, 0.01)
+        a = apart.inner_tick(f, 0.01)
+        b = fused.outer_inner_tick(f, 0.01, 0.01)
+        assert np.array_equal(apart.state.x, fused.state.x), k
+        assert a.command.thrust == b.command.thrust and np.array_equal(a.command.torque, b.command.torque)
+        assert np.array_equal(a.command.flags, b.command.flags) and b.command.flags.dtype == np.int8
+        assert np.array_equal(a.diag.values, b.diag.values)
+        assert a.frame.thrust == b.frame.thrust and np.array_equal(a.frame.torque, b.frame.torque)
+        assert a.frame.time_usec == b.frame.time_usec and b.frame.armed and fused.last_result is b
+    bad = StateFrame(400_000, 1, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.ones(3),
+                     np.array([np.nan, 0.0, 0.0]))          # StateInput would drop it; the core must not fly it
+    apart.outer_tick(bad, 0.01)
+    a = apart.inner_tick(bad, 0.01)
+    b = fused.outer_inner_tick(bad, 0.01, 0.01)
+    assert apart.failsafe is fused.failsafe is Failsafe.CONTROLLER
+    assert b.frame.thrust == 0.0 and not np.any(b.frame.torque) and a.frame.thrust == 0.0
+    assert np.array_equal(apart.state.x, fused.state.x, equal_nan=True)
