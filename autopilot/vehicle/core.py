@@ -15,7 +15,7 @@ ticks hold its command (zero-order hold).
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,10 +35,10 @@ class Failsafe(enum.Enum):
     CONTROLLER = "controller"        # the controller produced a non-finite command
 
 
-@dataclass(frozen=True)
-class TickResult:
+class TickResult(NamedTuple):
     """One control tick: the state it answered, what was sent and why, for the log and
-    telemetry (one telemetry cycle reads one tick: state, reference and command agree)."""
+    telemetry (one telemetry cycle reads one tick: state, reference and command agree). A
+    NamedTuple: one is made per tick, and a frozen dataclass costs several times as much."""
 
     frame: ActuatorFrame
     command: ActuatorCommand          # N, N·m (applied, saturated)
