@@ -14,6 +14,7 @@ back by pymavlink's mavlogdump.py.
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -36,6 +37,7 @@ SIM = [str(BIN / "auv-sim")] if (BIN / "auv-sim").exists() else [sys.executable,
 AUTOPILOT = ([str(BIN / "auv-autopilot")] if (BIN / "auv-autopilot").exists()
              else [sys.executable, "-m", "autopilot.runtime.main"])
 ROOT = Path(__file__).resolve().parents[2]
+RECV_BUFFER = 4 * 1024 * 1024     # bytes asked for the ground station's UDP receive buffer
 
 
 def wait_banner(proc, path: Path, text: str, timeout: float = 60.0) -> None:
@@ -100,6 +102,10 @@ class Gcs:
 
     def __init__(self, port: int):
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+        # A paced lockstep run sends ~400 datagrams per wall second: the default 208 KiB buffer
+        # holds 0.55 s of them, so a test process starved that long lost whatever came next
+        # (a COMMAND_ACK with it). RECV_BUFFER holds ~10 s (capped by net.core.rmem_max).
+        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECV_BUFFER)
         self.conn.mav = M.MAVLink(self.conn, srcSystem=255, srcComponent=190)
         self.conn.mav.robust_parsing = True
         self.mav = self.conn.mav
@@ -124,10 +130,27 @@ class Gcs:
                 return msg
         return None
 
-    def command(self, cmd: int, *params: float, timeout: float = 5.0):
+    def command(self, cmd: int, *params: float, timeout: float = 5.0, tries: int = 3):
+        """COMMAND_LONG until its final COMMAND_ACK (None after `timeout` s): re-sent with
+        `confirmation` incremented when no ACK came within timeout/tries, as the MAVLink command
+        protocol asks of a ground station (an ACK is a datagram and may be lost like any other);
+        after MAV_RESULT_IN_PROGRESS it waits for the final ACK without re-sending."""
         p = list(params) + [0.0] * (7 - len(params))
-        self.mav.command_long_send(1, 1, cmd, 0, *p)
-        return self.recv("COMMAND_ACK", timeout, lambda m: m.command == cmd)
+        deadline = time.monotonic() + timeout
+        per_try = timeout / max(1, tries)
+        for confirmation in range(max(1, tries)):
+            self.mav.command_long_send(1, 1, cmd, confirmation, *p)
+            try_end = min(deadline, time.monotonic() + per_try)
+            while (remaining := try_end - time.monotonic()) > 0:
+                ack = self.recv("COMMAND_ACK", remaining, lambda m: m.command == cmd)
+                if ack is None:
+                    break
+                if ack.result != M.MAV_RESULT_IN_PROGRESS:
+                    return ack
+                try_end = deadline
+            if time.monotonic() >= deadline:
+                return None
+        return None
 
     def statustext(self, needle: str, timeout: float = 5.0):
         return self.recv("STATUSTEXT", timeout, lambda m: needle in m.text)
