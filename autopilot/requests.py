@@ -9,7 +9,7 @@ side imports the other: the GCS service knows no modes, the supervisor no MAVLin
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -68,12 +68,39 @@ class GuidedVelocity:
 Request = Arm | Disarm | SetMode | StartMission | ChangeSpeed | ReturnToLaunch | GuidedPosition | GuidedVelocity
 
 
+class Pending:
+    """The answer to a request whose work goes on off the event loop (a mission plan): `then`
+    registers who is told, `finish` tells them once (MAVLink: COMMAND_ACK IN_PROGRESS now, the
+    final result later)."""
+
+    def __init__(self) -> None:
+        self.outcome: Outcome | None = None
+        self._callbacks: list = []
+
+    def then(self, callback) -> None:
+        """`callback(outcome)` when finished (at once if it already is)."""
+        if self.outcome is not None:
+            callback(self.outcome)
+        else:
+            self._callbacks.append(callback)
+
+    def finish(self, outcome: "Outcome") -> None:
+        if self.outcome is not None:
+            return
+        self.outcome = outcome
+        callbacks, self._callbacks = self._callbacks, []
+        for callback in callbacks:
+            callback(outcome)
+
+
 @dataclass(frozen=True)
 class Outcome:
-    """The vehicle's answer: accepted or not and, when refused, the sentence why (→ STATUSTEXT)."""
+    """The vehicle's answer: accepted or not and, when refused, the sentence why (→ STATUSTEXT);
+    `pending` when it is not decided yet (accepted is then False until the Pending finishes)."""
 
     accepted: bool
     reason: str = ""
+    pending: Pending | None = field(default=None, compare=False)
 
     @classmethod
     def ok(cls) -> "Outcome":
@@ -82,6 +109,10 @@ class Outcome:
     @classmethod
     def refused(cls, reason: str) -> "Outcome":
         return cls(False, reason)
+
+    @classmethod
+    def in_progress(cls, pending: Pending) -> "Outcome":
+        return cls(False, "", pending)
 
 
 class Severity(enum.IntEnum):

@@ -12,10 +12,13 @@ from __future__ import annotations
 
 from typing import Callable
 
+import numpy as np
+
 from autopilot.guidance.envelope import Envelope
 from autopilot.guidance.path import PathReference
 from autopilot.mission.items import GeodeticOrigin, Mission, mavlink2
-from autopilot.mission.plan import build_mission_plan
+from autopilot.mission.plan import MissionPlan
+from autopilot.mission.planning import PlanJob, run_job
 from autopilot.mission.progress import MissionProgress, ProgressEvent, ProgressKind
 from autopilot.mission.protocol import MissionProtocol
 from autopilot.mission.store import MissionStore
@@ -86,15 +89,24 @@ class MissionRunner:
         self.start_seq = first
         return None
 
-    def plan(self, position, heading: float, t0: float, envelope: Envelope, home,
-             speed: float | None) -> PathReference:
-        """The reference flying the mission from `start_seq`, starting at the vehicle (PlanError
-        when it cannot); its progress is tracked from now on."""
-        plan = build_mission_plan(self.items, envelope, position, heading, origin=self.origin, home=home,
-                                  t0=t0, start_seq=self.start_seq, speed=speed)
+    def job(self, first: int, position, heading: float, t0: float, envelope: Envelope, home,
+            speed: float | None) -> PlanJob:
+        """What planning the mission in force from item `first`, starting at the vehicle, needs."""
+        return PlanJob(self.items, envelope, np.array(position, dtype=float), float(heading), self.origin,
+                       None if home is None else np.array(home, dtype=float), float(t0), first, speed)
+
+    def install(self, plan: MissionPlan) -> PathReference:
+        """Fly `plan` (of the mission in force): its progress is tracked from now on."""
+        self.start_seq = plan.start_seq
         self.progress = MissionProgress(plan)
         self.protocol.current_seq = self.progress.current_seq
         return plan.reference
+
+    def plan(self, position, heading: float, t0: float, envelope: Envelope, home,
+             speed: float | None) -> PathReference:
+        """The reference flying the mission from `start_seq`, starting at the vehicle (PlanError
+        when it cannot), planned here and now and installed."""
+        return self.install(run_job(self.job(self.start_seq, position, heading, t0, envelope, home, speed)))
 
     def flying_from(self, first: int) -> bool:
         """Whether the plan in progress flies the mission from item `first` and is not done."""

@@ -35,6 +35,7 @@ from autopilot.links.gcs.link import DEFAULT_GCS_URL
 from autopilot.links.gcs.params import ParamTable
 from autopilot.links.gcs.signing import SigningSetup
 from autopilot.mission.items import GeodeticOrigin
+from autopilot.mission.planning import InlinePlanner
 from autopilot.mission.progress import ProgressEvent
 from autopilot.mission.runner import MissionRunner
 from autopilot.mission.store import MissionStore
@@ -45,6 +46,7 @@ from autopilot.runtime.boot import BootReport
 from autopilot.runtime.clock import LockstepClock, WallClock
 from autopilot.runtime.ground import GroundSegment
 from autopilot.runtime.loops import ControlLoops
+from autopilot.runtime.planner_pool import ProcessPlanner
 from autopilot.runtime.scheduler import LockstepScheduler
 from autopilot.runtime.status import StatusPrinter
 from autopilot.runtime.tick_log import TickLogWriter
@@ -115,8 +117,11 @@ class AutopilotApp:
         self.runner = MissionRunner(store, lambda: self.supervisor.envelope(),
                                     GeodeticOrigin(g.lat_deg, g.lon_deg, g.alt_m),
                                     system_id=self.sysid, component_id=options.compid)
+        # Lockstep plans inline (the flight stays deterministic); real time in a worker process,
+        # started and warmed now, so a MISSION_START does not stall the loops (docs/RELIABILITY.md).
+        self.planner = InlinePlanner() if options.lockstep else ProcessPlanner(config.mission, config.realtime.cpu)
         self.supervisor = Supervisor(self.core, self.link, config, self.runner, controller_for, self.emit,
-                                     trajectory=mission, arm_at_start=options.arm)
+                                     trajectory=mission, arm_at_start=options.arm, planner=self.planner)
         self.loops = ControlLoops(self.core, self.supervisor, self.link, self.scheduler)
         self.scheduler.add("outer", config.rates.control_dt, self.loops.outer)
         self.scheduler.add("inner", 1.0 / config.rates.inner_hz, self.loops.inner)
@@ -244,6 +249,7 @@ class AutopilotApp:
 
     def _shutdown(self) -> None:
         self.link.send_zero(False)
+        self.planner.close()
         self.link.close()
         if self.loops.log is not None:
             self.loops.log.close()

@@ -18,12 +18,18 @@ Failsafes (docs/gcs.md, "Failsafes"):
   latched until the operator selects a mode; while the breach lasts only LOITER, SURFACE
   and STANDBY may be selected. Missions and GUIDED targets beyond the depth limit or the
   range fence are refused before they are flown.
+
+Planning a mission (AUTO by MISSION_START or a mode change, and every re-plan while AUTO
+flies) goes to a `Planner` (autopilot.mission.planning): in real time a worker process, so
+the control loop keeps its rate. Meanwhile the vehicle keeps its mode and reference, and the
+request is answered `Outcome.in_progress`; the plan is flown only if nothing superseded it —
+a new mission, another mode, a disarm or a failsafe (docs/autopilot.md, "Commands that plan").
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from typing import Callable, Protocol
 
 import numpy as np
@@ -35,13 +41,15 @@ from autopilot.control.params import ControllerParams
 from autopilot.frames import StateFrame
 from autopilot.geometry import quat_to_euler
 from autopilot.guidance import Envelope, Fence, PlanError, guided_to, guided_velocity, loiter_at, surface_from
-from autopilot.mission.items import GeodeticOrigin
+from autopilot.mission.items import GeodeticOrigin, Mission
+from autopilot.mission.plan import MissionPlan
+from autopilot.mission.planning import InlinePlanner, Planner
 from autopilot.mission.progress import ProgressEvent, ProgressKind
 from autopilot.mission.runner import MissionRunner
 from autopilot.mission.trajectory_file import TrajectoryMission
 from autopilot.mission.validation import fence_problem, mission_fence_problem
-from autopilot.requests import (Arm, ChangeSpeed, Disarm, Event, GuidedPosition, GuidedVelocity, Outcome, Request,
-                                ReturnToLaunch, SetMode, StartMission)
+from autopilot.requests import (Arm, ChangeSpeed, Disarm, Event, GuidedPosition, GuidedVelocity, Outcome, Pending,
+                                Request, ReturnToLaunch, SetMode, StartMission)
 from autopilot.vehicle.core import ControlCore, Failsafe
 from autopilot.vehicle.limits import Limit, LimitMonitor, Sample
 from autopilot.vehicle.modes import FAILSAFE_EXITS, Decision, EndAction, FailsafeAction, Mode, ModeMachine
@@ -51,6 +59,20 @@ ControllerFor = Callable[[AutopilotConfig], object]
 LIMIT_EXITS = FAILSAFE_EXITS | {Mode.SURFACE}
 """What the operator may select while a limit's breach lasts (surfacing is always allowed)."""
 _ACTION_KEY = {Limit.DEPTH: "depth_action", Limit.RANGE: "range_action", Limit.LOSS_OF_CONTROL: "loc_action"}
+
+
+@dataclass(eq=False)
+class _Planning:
+    """A mission plan being built: from which item, of which mission (the object in force when
+    it was asked), whether it enters AUTO (else AUTO flies on and switches to it), and who
+    waits for the answer."""
+
+    first: int
+    mission: Mission
+    start: bool
+    prefix: str                       # the answer's first words ("Mode refused", ...)
+    on_fail: str = "keep"             # a re-plan that fails: "keep" the plan flown, or "loiter"
+    pending: Pending = field(default_factory=Pending)
 
 
 class VehicleView(Protocol):
@@ -69,7 +91,7 @@ class VehicleView(Protocol):
 class Supervisor:
     def __init__(self, core: ControlCore, view: VehicleView, config: AutopilotConfig, runner: MissionRunner,
                  controller_for: ControllerFor, emit: Emit, *, trajectory: TrajectoryMission | None = None,
-                 arm_at_start: bool = False):
+                 arm_at_start: bool = False, planner: Planner | None = None):
         self.core = core
         self.view = view
         self.config = config
@@ -85,6 +107,9 @@ class Supervisor:
         self._arm_pending = arm_at_start
         self._last_failsafe = Failsafe.NONE
         self.limits = LimitMonitor(config.failsafes)
+        self.planner: Planner = planner if planner is not None else InlinePlanner()
+        self.planning: _Planning | None = None   # the plan being built (None: none)
+        self._plan_token: object | None = None   # its latest submission (a re-submitted one drops the earlier)
         runner.on_change = self._on_mission_change
         core.retarget(None, None)
 
@@ -202,6 +227,7 @@ class Supervisor:
 
     def disarm(self) -> Outcome:
         was = self.core.armed
+        self._supersede("disarmed")
         self.modes.disarm()
         self.core.disarm()
         self.core.retarget(None, None)
@@ -223,6 +249,12 @@ class Supervisor:
         decision = self.modes.check(mode, self.mission_valid())
         if not decision.accepted:
             return Outcome.refused(f"Mode refused: {decision.reason}")
+        if mode is Mode.AUTO and before is not Mode.AUTO and self.runner.items:
+            if self.planning is not None and self.planning.start:
+                return Outcome.in_progress(self.planning.pending)     # a repeat: the same answer
+            return self._plan_mission(self.runner.start_seq, start=True, prefix="Mode refused")
+        if mode is not Mode.AUTO:
+            self._supersede(f"mode {mode.name} selected")
         if decision.mode is not before:
             problem = self._fly(decision.mode)
             if problem:
@@ -238,18 +270,22 @@ class Supervisor:
         station's "start" after its "mode AUTO" must not fly the first legs again."""
         if not self.mission_valid():
             return Outcome.refused("Mode refused: no mission to start")
-        if self.modes.mode is Mode.AUTO and self.runner.flying_from(first):
+        if self.modes.mode is Mode.AUTO and self.runner.flying_from(first) and self.planning is None:
             self.limits.acknowledge()
             return Outcome.ok()
+        if self.planning is not None and self.planning.first == first:
+            return Outcome.in_progress(self.planning.pending)         # a repeat: the same answer
         problem = self.runner.select(first)
         if problem:
             return Outcome.refused(f"Mission start refused: {problem}")
         if self.modes.mode is Mode.AUTO:
-            problem = self._fly(Mode.AUTO)
-            if problem:
-                return Outcome.refused(f"Mission start refused: {problem}")
-            self.limits.acknowledge()
-            return Outcome.ok()
+            if not self.runner.items:
+                problem = self._fly(Mode.AUTO)
+                if problem:
+                    return Outcome.refused(f"Mission start refused: {problem}")
+                self.limits.acknowledge()
+                return Outcome.ok()
+            return self._plan_mission(first, start=False, prefix="Mission start refused")
         return self.set_mode(Mode.AUTO)
 
     def change_speed(self, speed: float) -> Outcome:
@@ -265,6 +301,8 @@ class Supervisor:
         if self._goto is not None and self.modes.mode in (Mode.GUIDED, Mode.LOITER):
             xi, heading, t = self._pose()       # a GUIDED position or RTL: on to the same point
             self.core.retarget(guided_to(xi, heading, self._goto, self.envelope(), speed=speed, t0=t), 0.0)
+        elif self.planning is not None:
+            self._replan(self.planning)         # the plan being built: again, at the new speed
         elif self.modes.mode in (Mode.AUTO, Mode.LOITER, Mode.SURFACE):
             self._fly(self.modes.mode)          # replan from here at the new speed
         return Outcome.ok()
@@ -379,6 +417,7 @@ class Supervisor:
         if failsafe is Failsafe.CONTROLLER and self._last_failsafe is not Failsafe.CONTROLLER:
             self.emit(Event.critical("FAILSAFE controller produced a non-finite command: "
                                      "zero thrust and torque until re-armed"))
+            self._supersede("controller failsafe")
             self.modes.disarm()
             self.core.retarget(None, None)
         self._last_failsafe = failsafe
@@ -413,6 +452,7 @@ class Supervisor:
         a long one (beyond FS_LINK_TMO) or a lost link aborts to SURFACE, latched: ArduPlane's
         short and long failsafes, PX4's loss delay."""
         if self.core.failsafe is not reason:
+            self._supersede(f"{reason.value} failsafe")
             kept = "" if long else (f"; {self.modes.mode.name} resumes if state is back within "
                                     f"{self.config.failsafes.link_timeout:g} s")
             self.emit(Event.critical(f"FAILSAFE {reason.value}: {why}; zero thrust and torque{kept}"))
@@ -445,16 +485,23 @@ class Supervisor:
 
     # -- missions ---------------------------------------------------------------------------------------
     def _on_mission_change(self, what: str) -> str | None:
-        """The runner installed a new mission or current item: while AUTO flies, fly it from here."""
+        """The runner installed a new mission or current item: while AUTO flies, fly it from here
+        (a new mission that cannot be flown: LOITER). A plan being built of the mission replaced
+        is never flown; a new current item re-plans the one being built from there."""
+        if what == "mission":
+            self._supersede("a new mission was accepted")
+        elif self.planning is not None:
+            planning = self.planning
+            planning.first = self.runner.start_seq
+            outcome = self._replan(planning)
+            return outcome.reason or None
         if self.modes.mode is not Mode.AUTO:
             return None
-        if what == "current":
+        if not self.runner.items:
             return self._fly(Mode.AUTO)
-        problem = self._fly(Mode.AUTO)
-        if problem:
-            self.modes.mission_unflyable()
-            self._fly(Mode.LOITER)
-            self.emit(Event.warning(f"WARNING new mission: {problem}; mode LOITER"))
+        if what == "current":
+            return self._plan_mission(self.runner.start_seq, start=False, prefix="New current item").reason or None
+        self._plan_mission(0, start=False, prefix="WARNING new mission", on_fail="loiter")
         return None
 
     def _progress(self, ev: ProgressEvent) -> None:
@@ -474,6 +521,86 @@ class Supervisor:
         decision = self.modes.mission_finished(action)
         if decision.accepted:
             self._event(f"{decision.reason}: mode {decision.mode.name}")
+
+    # -- planning a mission ---------------------------------------------------------------------------
+    def _plan_mission(self, first: int, *, start: bool, prefix: str, on_fail: str = "keep") -> Outcome:
+        """Plan the mission in force from item `first`, starting at the vehicle; flown (and AUTO
+        entered when `start`) once planned, unless superseded meanwhile. The answer is final when
+        the planner is inline or the mission leaves the limits, else in progress."""
+        outside = mission_fence_problem(self.runner.items, self.envelope(), self.runner.origin)
+        if outside:
+            return self._plan_failed(_Planning(first, self.runner.items, start, prefix, on_fail),
+                                     f"the mission leaves the vehicle's limits: {outside}")
+        self._supersede("a new plan was asked for")
+        return self._replan(_Planning(first, self.runner.items, start, prefix, on_fail))
+
+    def _replan(self, planning: _Planning) -> Outcome:
+        """Submit `planning` from where the vehicle is now (again, when it was being built: the
+        earlier result is then dropped); its answer, final or in progress."""
+        xi, heading, t = self._pose()
+        job = self.runner.job(planning.first, xi, heading, t, self.envelope(), self.home_ned, self._speed)
+        self.planning = planning
+        token = object()
+        self._plan_token = token
+        self.planner.submit(job, lambda result: self._planned(planning, token, result))
+        if planning.pending.outcome is not None:
+            return planning.pending.outcome
+        if planning.start:
+            self._event(f"planning the mission from item {planning.first} ({len(planning.mission)} items); "
+                        f"{self.modes.mode.name} meanwhile")
+        return Outcome.in_progress(planning.pending)
+
+    def _planned(self, planning: _Planning, token: object, result: MissionPlan | PlanError) -> None:
+        """A plan is ready (or could not be made). Flown only if it is still the one wanted, of
+        the mission in force, and (entering AUTO) AUTO may still be entered."""
+        if self.planning is not planning or self._plan_token is not token:
+            return                                   # superseded or re-submitted: never flown
+        self.planning = None
+        if isinstance(result, PlanError):
+            self._plan_failed(planning, f"cannot plan the mission from here: {result}")
+            return
+        if self.runner.items is not planning.mission:
+            self._plan_failed(planning, "the mission was replaced while it was planned")
+            return
+        if planning.start:
+            decision = self.modes.check(Mode.AUTO, self.mission_valid())
+            if not decision.accepted:
+                self._plan_failed(planning, decision.reason)
+                return
+        elif self.modes.mode is not Mode.AUTO:
+            self._plan_failed(planning, f"AUTO was left ({self.modes.mode.name}) while it was planned")
+            return
+        before = self.modes.mode
+        self._guided_key = None
+        self._goto = None
+        self.core.retarget(self.runner.install(result), 0.0)
+        if planning.start:
+            self.modes.enter(decision)
+            self._event(f"mode {before.name} -> AUTO")
+        if planning.start or planning.prefix.startswith("Mission"):
+            self.limits.acknowledge()
+        planning.pending.finish(Outcome.ok())
+
+    def _plan_failed(self, planning: _Planning, why: str) -> Outcome:
+        """The answer to a plan that will not be flown; a new mission AUTO cannot fly: LOITER."""
+        outcome = Outcome.refused(f"{planning.prefix}: {why}")
+        if planning.on_fail == "loiter" and self.modes.mode is Mode.AUTO:
+            self.modes.mission_unflyable()
+            self._fly(Mode.LOITER)
+            self.emit(Event.warning(f"{outcome.reason}; mode LOITER"))
+        elif not planning.start and self.planner.background and not planning.prefix.startswith("Mission"):
+            self.emit(Event.warning(f"WARNING {outcome.reason}; the plan flown goes on"))
+        planning.pending.finish(outcome)
+        return outcome
+
+    def _supersede(self, why: str) -> None:
+        """Drop the plan being built (its result will never be flown) and answer its request."""
+        planning = self.planning
+        if planning is None:
+            return
+        self.planning = None
+        self._plan_token = None
+        planning.pending.finish(Outcome.refused(f"{planning.prefix}: superseded while planning ({why})"))
 
     # -- helpers ----------------------------------------------------------------------------------------
     def _event(self, text: str) -> None:
@@ -496,6 +623,7 @@ class Supervisor:
         before = self.modes.mode
         decision = self.modes.failsafe(why, action, hold=hold)
         if decision.accepted and decision.mode is not before:
+            self._supersede(f"{why} failsafe")
             self._fly(decision.mode)
             self._event(f"mode {before.name} -> {decision.mode.name} ({why})")
         return decision
@@ -519,16 +647,9 @@ class Supervisor:
         xi, heading, t = self._pose()
         env = self.envelope()
         if mode is Mode.AUTO:
-            if self.runner.items:
-                outside = mission_fence_problem(self.runner.items, env, self.runner.origin)
-                if outside:
-                    return f"the mission leaves the vehicle's limits: {outside}"
-                try:
-                    reference = self.runner.plan(xi, heading, t, env, self.home_ned, self._speed)
-                except PlanError as exc:
-                    return f"cannot plan the mission from here: {exc}"
-                core.retarget(reference, 0.0)
-                return None
+            if self.runner.items:        # resumed after a failsafe: re-planned, AUTO flies on meanwhile
+                outcome = self._plan_mission(self.runner.start_seq, start=False, prefix="AUTO")
+                return outcome.reason if not outcome.accepted and outcome.pending is None else None
             m = self.trajectory
             if m is None:
                 return "no mission"

@@ -15,6 +15,7 @@ from autopilot.control.reference import CircleReference
 from autopilot.frames import StateFrame
 from autopilot.guidance import PlanError
 from autopilot.mission.items import GeodeticOrigin, Mission, waypoint_item
+from autopilot.mission.planning import InlinePlanner
 from autopilot.mission.progress import ProgressEvent, ProgressKind
 from autopilot.mission.runner import MissionRunner
 from autopilot.mission.trajectory_file import TrajectoryMission
@@ -304,17 +305,17 @@ def test_mission_start_in_auto_goes_on_from_the_same_item_and_restarts_from_anot
     assert not out.accepted and "item 7 is not in the mission of 2" in out.reason, out
 
 
-def test_a_new_mission_that_cannot_be_planned_falls_back_to_loiter(monkeypatch):
+def test_a_new_mission_that_cannot_be_planned_falls_back_to_loiter():
     sup, view, events = make()
     sup.runner.items = _waypoints()
     view.receive(sup, 0.0)
     sup.handle(Arm())
     sup.handle(SetMode(int(Mode.AUTO)))
 
-    def unplannable(*args, **kwargs):
+    def unplannable(job):
         raise PlanError("no turn-then-straight path reaches the goal from here")
 
-    monkeypatch.setattr(sup.runner, "plan", unplannable)
+    sup.planner = InlinePlanner(unplannable)
     assert sup.runner._on_accept(_waypoints()) is None, "the upload itself is accepted"
     assert sup.mode is Mode.LOITER and sup.core.active
     assert any(t.startswith("WARNING new mission: cannot plan the mission from here") for t in texts(events))

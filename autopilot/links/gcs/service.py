@@ -10,6 +10,11 @@ All times here are wall-clock seconds (time.monotonic), whatever clock the contr
 
 A reply goes back on the link its request came on; PARAM_VALUE after a PARAM_SET and
 STATUSTEXT go to every link (MAVLink parameter protocol: "broadcast" so every GCS stays in step).
+
+A command the vehicle answers later (one that plans a mission: `Outcome.pending`) follows the
+MAVLink command protocol for long-running commands: COMMAND_ACK MAV_RESULT_IN_PROGRESS at once
+and again every IN_PROGRESS_REPEAT s (progress unknown, 255), then one final COMMAND_ACK,
+ACCEPTED or FAILED with the STATUSTEXT saying why (docs/autopilot.md, "Commands that plan").
 """
 
 from __future__ import annotations
@@ -42,6 +47,8 @@ FTP_OPEN_OPCODES = {M.MAV_FTP_OPCODE_OPENFILERO, M.MAV_FTP_OPCODE_OPENFILEWO, M.
                     M.MAV_FTP_OPCODE_CREATEFILE, M.MAV_FTP_OPCODE_CALCFILECRC, M.MAV_FTP_OPCODE_BURSTREADFILE}
 HEARTBEAT_PERIOD = 1.0     # s wall
 INT32_MAX = 2 ** 31 - 1    # MESSAGE_INTERVAL.interval_us is an int32 (about 36 minutes)
+IN_PROGRESS_REPEAT = 1.0   # s wall between COMMAND_ACK IN_PROGRESS of a command still running
+PROGRESS_UNKNOWN = 255     # COMMAND_ACK.progress when the percentage is not known (MAVLink)
 
 
 _POS_IGNORE = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE | M.POSITION_TARGET_TYPEMASK_Z_IGNORE
@@ -110,6 +117,8 @@ class GcsService:
         #: each PARAM_REQUEST_LIST (where ArduPilot re-sends its banner), so a late GCS sees it
         self.greeting: tuple[Event, ...] = ()
         self._greeted: set[int] = set()
+        #: commands answered IN_PROGRESS and not yet finished: [link, command id, requester, next repeat]
+        self._running: list[list] = []
 
     # -- outgoing -----------------------------------------------------------------------------
     def broadcast(self, msgs) -> None:
@@ -155,9 +164,9 @@ class GcsService:
         if not self._for_us(msg):
             return
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            self._on_command(link, msg)
+            self._on_command(link, msg, now)
         elif kind == "SET_MODE":
-            self._on_set_mode_message(link, msg)
+            self._on_set_mode_message(link, msg, now)
         elif kind == "PARAM_REQUEST_LIST":
             self.greet(link)
             self._send_all(link, [self._param_value(i) for i in range(len(PARAMS))])
@@ -217,6 +226,12 @@ class GcsService:
         if self._boot is None:
             self._boot = now
         self._check_gcs(now)
+        for entry in self._running:
+            link, command, requester, due = entry
+            if now >= due:
+                entry[3] = now + IN_PROGRESS_REPEAT
+                link.send(M.MAVLink_command_ack_message(command, M.MAV_RESULT_IN_PROGRESS, PROGRESS_UNKNOWN, 0,
+                                                        *requester))
         snap: Snapshot | None = None
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + HEARTBEAT_PERIOD
@@ -257,11 +272,26 @@ class GcsService:
         return 1.0 / rate if rate > 0 else None
 
     # -- commands -------------------------------------------------------------------------------
-    def _ack(self, link: GcsLink, msg, result: int, param2: int = 0) -> None:
-        link.send(M.MAVLink_command_ack_message(msg.command, result, 0, param2,
+    def _ack(self, link: GcsLink, msg, result: int, param2: int = 0, progress: int = 0) -> None:
+        link.send(M.MAVLink_command_ack_message(msg.command, result, progress, param2,
                                                 msg.get_srcSystem(), msg.get_srcComponent()))
 
-    def _on_command(self, link: GcsLink, msg) -> None:
+    def _follow(self, link: GcsLink, command: int, msg, pending, now: float) -> None:
+        """A command answered IN_PROGRESS: repeat that until `pending` finishes, then the final ACK."""
+        requester = (msg.get_srcSystem(), msg.get_srcComponent())
+        entry = [link, command, requester, now + IN_PROGRESS_REPEAT]
+        self._running.append(entry)
+
+        def finished(outcome: Outcome) -> None:
+            self._running = [e for e in self._running if e is not entry]
+            result = M.MAV_RESULT_ACCEPTED if outcome.accepted else M.MAV_RESULT_FAILED
+            link.send(M.MAVLink_command_ack_message(command, result, 0, 0, *requester))
+            if outcome.reason and not outcome.accepted:
+                self.statustext(outcome.reason, Severity.WARNING)
+
+        pending.then(finished)
+
+    def _on_command(self, link: GcsLink, msg, now: float = 0.0) -> None:
         self.counters["commands"] += 1
         if msg.get_type() == "COMMAND_INT":
             p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
@@ -275,7 +305,12 @@ class GcsService:
             if isinstance(request, str):
                 result, reason = M.MAV_RESULT_DENIED, request
             else:
-                result, reason = _mav_result(self.control.handle(request))
+                outcome = self.control.handle(request)
+                if outcome.pending is not None:
+                    self._ack(link, msg, M.MAV_RESULT_IN_PROGRESS, progress=PROGRESS_UNKNOWN)
+                    self._follow(link, cmd, msg, outcome.pending, now)
+                    return
+                result, reason = _mav_result(outcome)
         elif cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_GET_HOME_POSITION):
             wanted = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                       M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}.get(cmd)
@@ -294,13 +329,20 @@ class GcsService:
         if reason and result != M.MAV_RESULT_ACCEPTED:
             self.statustext(reason, Severity.WARNING)
 
-    def _on_set_mode_message(self, link: GcsLink, msg) -> None:
+    def _on_set_mode_message(self, link: GcsLink, msg, now: float = 0.0) -> None:
         """The deprecated SET_MODE message, answered as ArduPilot does (COMMAND_ACK for id 11)."""
         request = _set_mode_request(msg.base_mode, float(msg.custom_mode))
         if isinstance(request, str):
             result, reason = M.MAV_RESULT_DENIED, request
         else:
-            result, reason = _mav_result(self.control.handle(request))
+            outcome = self.control.handle(request)
+            if outcome.pending is not None:
+                link.send(M.MAVLink_command_ack_message(M.MAVLINK_MSG_ID_SET_MODE, M.MAV_RESULT_IN_PROGRESS,
+                                                        PROGRESS_UNKNOWN, 0, msg.get_srcSystem(),
+                                                        msg.get_srcComponent()))
+                self._follow(link, M.MAVLINK_MSG_ID_SET_MODE, msg, outcome.pending, now)
+                return
+            result, reason = _mav_result(outcome)
         link.send(M.MAVLink_command_ack_message(M.MAVLINK_MSG_ID_SET_MODE, result, 0, 0,
                                                 msg.get_srcSystem(), msg.get_srcComponent()))
         if reason and result != M.MAV_RESULT_ACCEPTED:
