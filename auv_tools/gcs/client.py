@@ -282,7 +282,9 @@ class GcsClient:
                 if msg is None or msg.get_type() != "COMMAND_ACK" or msg.command != command:
                     continue
                 if msg.result == mavlink2.MAV_RESULT_IN_PROGRESS:
-                    try_end = deadline
+                    # still running (a mission being planned): the vehicle repeats this every
+                    # second, so each one gives it another `timeout` (MAVLink command protocol)
+                    deadline = try_end = max(deadline, time.monotonic() + timeout)
                     continue
                 if msg.result != mavlink2.MAV_RESULT_ACCEPTED:
                     self.listen(0.1)            # the STATUSTEXT saying why may trail the ACK
