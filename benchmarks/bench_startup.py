@@ -4,10 +4,14 @@ load moves every row alike. Rows: `python -c pass` (floor), `python -c "import n
 pymavlink's `mavutil` (the floor of any command that opens a MAVLink link: mavutil imports
 numpy and, for pyinstaller, the MAVLink 1 "all" dialect), `auv --help`, `auv arm --help` and `auv param list --help`
 (the vehicle commands: their parser and every module they fly with), `auv campaign --help`
-(a command that flies, for contrast). Medians, min and p90 over --runs rounds.
+(a command that flies, for contrast), and `auv arm` run for real against a port where no
+vehicle answers, `--timeout 0.05` (start-up, the link opened, 50 ms of waiting, the refusal).
+Medians, min and p90 over --runs rounds. `--before DIR` runs the `auv` rows from another
+checkout too, interleaved in the same rounds.
 
     .venv/bin/python benchmarks/bench_startup.py              # 15 rounds
     .venv/bin/python benchmarks/bench_startup.py --runs 5 --json
+    .venv/bin/python benchmarks/bench_startup.py --before ../old-checkout
 """
 
 from __future__ import annotations
@@ -28,26 +32,38 @@ ROWS = {
     "auv arm --help": ["-m", "auv_tools.cli", "arm", "--help"],
     "auv param list --help": ["-m", "auv_tools.cli", "param", "list", "--help"],
     "auv campaign --help (flies)": ["-m", "auv_tools.cli", "campaign", "--help"],
+    "auv arm, no vehicle (--timeout 0.05)": ["-m", "auv_tools.cli", "arm", "--connect", "udpout:127.0.0.1:9",
+                                             "--timeout", "0.05"],
 }
+REFUSED = {"auv arm, no vehicle (--timeout 0.05)": 1}
+"""Rows whose command is expected to exit with this code (no vehicle answers)."""
 
 
-def once(args: list[str]) -> float:
+def once(args: list[str], cwd: str | None = None, code: int = 0) -> float:
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, *args], stdout=subprocess.DEVNULL, check=True)
-    return time.perf_counter() - t0
+    done = subprocess.run([sys.executable, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd)
+    elapsed = time.perf_counter() - t0
+    if done.returncode != code:
+        raise SystemExit(f"{' '.join(args)} (in {cwd or '.'}) exited {done.returncode}, expected {code}")
+    return elapsed
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=15)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--before", metavar="DIR", help="another checkout whose `auv` rows run beside these")
     args = ap.parse_args(argv)
-    for cmd in ROWS.values():                 # warm the page cache and the bytecode
-        once(cmd)
-    times = {name: [] for name in ROWS}
+    runs = [(name, cmd, None) for name, cmd in ROWS.items()]
+    if args.before:
+        before = os.path.abspath(args.before)
+        runs += [(f"before: {name}", cmd, before) for name, cmd in ROWS.items() if name.startswith("auv")]
+    for name, cmd, cwd in runs:              # warm the page cache and the bytecode
+        once(cmd, cwd, REFUSED.get(name.removeprefix("before: "), 0))
+    times = {name: [] for name, _, _ in runs}
     for _ in range(args.runs):
-        for name, cmd in ROWS.items():
-            times[name].append(once(cmd))
+        for name, cmd, cwd in runs:
+            times[name].append(once(cmd, cwd, REFUSED.get(name.removeprefix("before: "), 0)))
     floor = statistics.median(times["python -c pass (floor)"])
     rows = {name: {"median_s": statistics.median(t), "min_s": min(t),
                    "p90_s": sorted(t)[int(0.9 * (len(t) - 1))], "over_floor": statistics.median(t) / floor}
@@ -56,9 +72,9 @@ def main(argv=None) -> int:
         print(json.dumps({"runs": args.runs, "load": os.getloadavg()[0], "rows": rows}, indent=1))
         return 0
     print(f"{args.runs} rounds, load {os.getloadavg()[0]:.1f}")
-    print(f"{'command':50s} {'median':>8s} {'min':>8s} {'p90':>8s} {'x floor':>8s}")
+    print(f"{'command':58s} {'median':>8s} {'min':>8s} {'p90':>8s} {'x floor':>8s}")
     for name, r in rows.items():
-        print(f"{name:50s} {r['median_s']:8.3f} {r['min_s']:8.3f} {r['p90_s']:8.3f} {r['over_floor']:8.1f}")
+        print(f"{name:58s} {r['median_s']:8.3f} {r['min_s']:8.3f} {r['p90_s']:8.3f} {r['over_floor']:8.1f}")
     return 0
 
 

@@ -9,18 +9,44 @@ import os
 import sys
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable
-
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from typing import TYPE_CHECKING, Callable
 
 from autopilot.argtypes import positive_float
-from autopilot.links.gcs.signing import load_key
 from auv_tools.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
-from auv_tools.gcs.client import DEFAULT_URL, GcsClient, GcsError, LinkError
-from auv_tools.missions import MissionFileError
+from auv_tools.gcs import DEFAULT_URL
 
-stderr = Console(stderr=True, highlight=False, soft_wrap=True)
+if TYPE_CHECKING:
+    from auv_tools.gcs.client import GcsClient
+
+
+class _Stderr:
+    """The commands' stderr. A line is written as it is; rich, which costs more to import than
+    the whole command otherwise does (docs/BENCHMARKS.md, "Command start-up"), is loaded only
+    for a spinner or a progress bar, and from then on every line goes through its console, so
+    it stays above a live display."""
+
+    _console = None
+
+    @property
+    def console(self):
+        if _Stderr._console is None:
+            from rich.console import Console
+
+            _Stderr._console = Console(stderr=True, highlight=False, soft_wrap=True)
+        return _Stderr._console
+
+    def print(self, text: str, *, markup: bool = False) -> None:
+        if _Stderr._console is not None or markup:
+            self.console.print(text, markup=markup)
+        else:
+            sys.stderr.write(text + "\n")
+            sys.stderr.flush()
+
+    def status(self, text: str):
+        return self.console.status(text)
+
+
+stderr = _Stderr()
 
 
 def add_link_options(p: argparse.ArgumentParser, timeout: float = 5.0) -> None:
@@ -37,16 +63,20 @@ def add_link_options(p: argparse.ArgumentParser, timeout: float = 5.0) -> None:
 
 def signing_key(args: argparse.Namespace) -> bytes | None:
     """The key of --signing-key FILE (or $AUV_SIGNING_KEY FILE); ValueError naming the file."""
+    from autopilot.links.gcs.signing import load_key
+
     path = args.signing_key or (Path(os.environ["AUV_SIGNING_KEY"]) if os.environ.get("AUV_SIGNING_KEY") else None)
     return load_key(path) if path is not None else None
 
 
 def open_client(args: argparse.Namespace) -> GcsClient:
     """The client, once the vehicle's HEARTBEAT has been seen (GcsError otherwise)."""
+    from auv_tools.gcs.client import GcsClient
+
     client = GcsClient(args.connect, target_system=args.sysid, timeout=args.timeout, signing_key=signing_key(args))
     try:
-        with stderr.status(f"waiting for the vehicle on {args.connect}"):
-            client.wait_heartbeat()
+        client.wait_heartbeat(while_slow=(lambda: stderr.status(f"waiting for the vehicle on {args.connect}"))
+                              if sys.stderr.isatty() else None)
     except BaseException:
         client.close()
         raise
@@ -55,9 +85,11 @@ def open_client(args: argparse.Namespace) -> GcsClient:
 
 def run_guarded(name: str, body: Callable[[], int]) -> int:
     """Run a command body; failures become one sentence on stderr and the exit code."""
+    from auv_tools.gcs.client import GcsError, LinkError
+
     try:
         return body()
-    except (LinkError, MissionFileError, ValueError) as exc:
+    except (LinkError, ValueError) as exc:                  # MissionFileError is a ValueError
         stderr.print(f"auv {name}: {exc}", markup=False)
         return EXIT_USAGE
     except GcsError as exc:
@@ -80,8 +112,10 @@ def with_vehicle(name: str, args: argparse.Namespace, action: Callable[[GcsClien
 @contextmanager
 def progress_bar(description: str):
     """A rich progress bar on stderr; yields a (done, total) callback."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=stderr, transient=not sys.stderr.isatty()) as bar:
+                  console=stderr.console, transient=not sys.stderr.isatty()) as bar:
         task = bar.add_task(description, total=None)
 
         def update(done: int, total: int) -> None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from auv_tools.commands._vehicle import add_link_options, stderr, with_vehicle
-from auv_tools.gcs.client import MODES
+from auv_tools.gcs import MODES
 
 COMMANDS = {"mode": "set the flight mode"}
 

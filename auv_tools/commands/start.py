@@ -8,7 +8,7 @@ import time
 from auv_tools.cli import EXIT_OK
 from autopilot.argtypes import positive_float
 from auv_tools.commands._vehicle import add_link_options, stderr, with_vehicle
-from auv_tools.gcs.client import MODES, GcsTimeout
+from auv_tools.gcs import MODES
 
 COMMANDS = {"start": "start the mission (MISSION_START)"}
 
@@ -62,6 +62,8 @@ def _follow(client, limit: float) -> int:
                 stderr.print(f"  vehicle: {text}", markup=False)
             return EXIT_OK
         if time.monotonic() - t0 > limit:
+            from auv_tools.gcs.client import GcsTimeout
+
             raise GcsTimeout(f"mission not complete within {limit:g} s (items reached: {tel.reached})")
 
 

@@ -22,15 +22,14 @@ from autopilot.mav import mavlink2, mavutil
 
 from autopilot.links.gcs.signing import now_timestamp
 from autopilot.mission.items import Mission, MissionItem, f32
+from auv_tools.gcs import DEFAULT_URL, MODE_NAMES, MODES  # noqa: F401  (re-exported)
 
-DEFAULT_URL = "udpin:127.0.0.1:14550"
 GCS_SYSTEM_ID = 255                  # the usual ground-station system id
 GCS_COMPONENT_ID = mavlink2.MAV_COMP_ID_MISSIONPLANNER
-MODES = {"standby": 0, "auto": 1, "guided": 2, "loiter": 3, "surface": 4}   # HEARTBEAT.custom_mode
-MODE_NAMES = {v: k for k, v in MODES.items()}
 MISSION_TYPE = mavlink2.MAV_MISSION_TYPE_MISSION
 PARAM_REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
 STATUSTEXT_CHUNK = 50                # characters of STATUSTEXT.text
+QUIET_WAIT = 0.3                     # s of waiting for the vehicle before a spinner is worth showing
 
 Progress = Callable[[int, int], None]     # (done, total)
 
@@ -236,10 +235,11 @@ class GcsClient:
             return msg
 
     def wait_for(self, types: str | tuple[str, ...], timeout: float, what: str,
-                 condition: Callable[[object], bool] | None = None, hint: str = ""):
-        """The first message of `types` (that meets `condition`) within `timeout` s, or GcsTimeout."""
+                 condition: Callable[[object], bool] | None = None, hint: str = "", since: float | None = None):
+        """The first message of `types` (that meets `condition`) within `timeout` s, or GcsTimeout.
+        `since`: the monotonic time the wait began, when it began before this call."""
         types = (types,) if isinstance(types, str) else types
-        deadline = time.monotonic() + timeout
+        deadline = (time.monotonic() if since is None else since) + timeout
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -255,11 +255,20 @@ class GcsClient:
         while (remaining := deadline - time.monotonic()) > 0:
             self.poll(remaining)
 
-    def wait_heartbeat(self, timeout: float | None = None):
-        """The vehicle's HEARTBEAT (proof that it is there and where to answer)."""
+    def wait_heartbeat(self, timeout: float | None = None, *, while_slow=None):
+        """The vehicle's HEARTBEAT (proof that it is there and where to answer). `while_slow`: makes
+        a context manager (a spinner), made and entered only if none came in the first QUIET_WAIT s."""
         timeout = self.timeout if timeout is None else timeout
-        return self.wait_for("HEARTBEAT", timeout, "HEARTBEAT",
-                             hint=" (is the autopilot running, and its --gcs link sending there?)")
+        hint = " (is the autopilot running, and its --gcs link sending there?)"
+        if while_slow is None or timeout <= QUIET_WAIT:
+            return self.wait_for("HEARTBEAT", timeout, "HEARTBEAT", hint=hint)
+        t0 = time.monotonic()
+        try:
+            return self.wait_for("HEARTBEAT", QUIET_WAIT, "HEARTBEAT")
+        except GcsTimeout:
+            pass
+        with while_slow():
+            return self.wait_for("HEARTBEAT", timeout, "HEARTBEAT", hint=hint, since=t0)
 
     # -- commands ------------------------------------------------------------------------
     def command(self, command: int, params=(0, 0, 0, 0, 0, 0, 0), *, timeout: float | None = None,

@@ -35,10 +35,28 @@ def test_top_level_help_imports_no_command_module_and_nothing_heavy():
 
 
 @pytest.mark.parametrize("command", ["arm", "mode", "param", "start", "mission", "monitor"])
-def test_vehicle_commands_load_pymavlink_but_not_the_flying_code(command):
+def test_vehicle_commands_parsers_load_none_of_the_flying_code(command):
     loaded = modules_loaded_by(f"from auv_tools.cli import build_parser\nbuild_parser({command!r})")
     assert heavy(loaded, FLYING_ONLY) == []
     assert f"auv_tools.commands.{command}" in loaded
+
+
+@pytest.mark.parametrize("command", ["arm", "mode", "param", "start"])
+def test_the_help_of_a_vehicle_command_loads_neither_pymavlink_nor_rich(command):
+    """Their --help needs only argparse: pymavlink (with numpy) and rich cost more than the rest."""
+    loaded = modules_loaded_by(f"from auv_tools.cli import build_parser\nbuild_parser({command!r}).format_help()")
+    assert heavy(loaded, ("pymavlink", "numpy", "rich")) == []
+
+
+def test_arm_without_a_vehicle_opens_its_link_with_pymavlink_and_prints_its_error_without_rich():
+    """The run itself: pymavlink's connection, the refusal as a plain line (no spinner off a terminal)."""
+    code = ("import contextlib, io\nfrom auv_tools.cli import main\nerr = io.StringIO()\n"
+            "with contextlib.redirect_stderr(err):\n"
+            "    rc = main(['arm', '--connect', 'udpout:127.0.0.1:9', '--timeout', '0.05'])\n"
+            "assert rc == 1, rc\nassert 'no HEARTBEAT from system 1 within 0.05 s' in err.getvalue(), err.getvalue()")
+    loaded = modules_loaded_by(code)
+    assert "pymavlink.mavutil" in loaded
+    assert heavy(loaded, FLYING_ONLY + ("rich",)) == []
 
 
 def test_every_declared_command_is_the_parser_its_module_adds_with_the_same_help():

@@ -1,0 +1,97 @@
+"""The client's wait for the vehicle: the spinner of a vehicle command appears only when the
+vehicle is slow to answer (rich's import would otherwise be most of `auv arm`'s start-up), and
+a timeout names the whole wait."""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+import time
+
+import pytest
+
+from auv_tools.gcs import client as client_module
+from auv_tools.gcs.client import QUIET_WAIT, GcsClient, GcsTimeout
+from autopilot.mav import mavlink2, mavutil
+
+pytestmark = pytest.mark.unit
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Spinner:
+    def __init__(self):
+        self.made = 0
+        self.entered_at = None
+
+    def __call__(self):
+        self.made += 1
+
+        @contextlib.contextmanager
+        def cm():
+            self.entered_at = time.monotonic()
+            yield
+        return cm()
+
+
+def heartbeat_after(port: int, delay: float) -> threading.Thread:
+    def send():
+        time.sleep(delay)
+        vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+        vehicle.mav.heartbeat_send(mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_GENERIC, 0, 0, 0)
+        vehicle.close()
+    thread = threading.Thread(target=send, daemon=True)
+    thread.start()
+    return thread
+
+
+@pytest.fixture
+def client_port():
+    port = free_udp_port()
+    client = GcsClient(f"udpin:127.0.0.1:{port}", timeout=2.0)
+    yield client, port
+    client.close()
+
+
+def test_a_prompt_vehicle_gets_no_spinner(client_port):
+    client, port = client_port
+    heartbeat_after(port, 0.0).join()
+    spinner = Spinner()
+    assert client.wait_heartbeat(while_slow=spinner).get_type() == "HEARTBEAT"
+    assert spinner.made == 0
+
+
+def test_a_slow_vehicle_gets_the_spinner_after_the_quiet_wait_and_is_still_found(client_port):
+    client, port = client_port
+    sender = heartbeat_after(port, QUIET_WAIT + 0.4)
+    spinner = Spinner()
+    t0 = time.monotonic()
+    assert client.wait_heartbeat(while_slow=spinner).get_type() == "HEARTBEAT"
+    sender.join()
+    assert spinner.made == 1
+    assert spinner.entered_at - t0 >= QUIET_WAIT
+
+
+def test_a_timeout_names_the_whole_wait_and_counts_it_from_the_start(client_port, monkeypatch):
+    """1.5 s in all, not the quiet second plus 1.5 s more (2.5 s): the bound leaves 0.8 s of slack."""
+    monkeypatch.setattr(client_module, "QUIET_WAIT", 1.0)
+    client, _ = client_port
+    spinner = Spinner()
+    t0 = time.monotonic()
+    with pytest.raises(GcsTimeout, match=r"no HEARTBEAT from system 1 within 1\.5 s .*is the autopilot running"):
+        client.wait_heartbeat(1.5, while_slow=spinner)
+    assert spinner.made == 1
+    assert 1.5 <= time.monotonic() - t0 < 2.3
+
+
+def test_a_wait_shorter_than_the_quiet_wait_never_makes_a_spinner(client_port):
+    client, _ = client_port
+    spinner = Spinner()
+    with pytest.raises(GcsTimeout, match=r"within 0\.1 s"):
+        client.wait_heartbeat(0.1, while_slow=spinner)
+    assert spinner.made == 0
