@@ -75,6 +75,7 @@ class Pending:
 
     def __init__(self) -> None:
         self.outcome: Outcome | None = None
+        self.progress: float | None = None     # fraction done, when the work can tell
         self._callbacks: list = []
 
     def then(self, callback) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -44,11 +45,13 @@ class MissionPlan:
 def build_mission_plan(mission: Mission, envelope: Envelope, position, heading: float,
                        origin: GeodeticOrigin | None = None, home=None, t0: float = 0.0,
                        start_seq: int = 0, speed: float | None = None,
-                       end_action: str | None = None) -> MissionPlan:
+                       end_action: str | None = None,
+                       progress: Callable[[float], None] | None = None) -> MissionPlan:
     """The reference that flies `mission` (already validated) from `start_seq`, starting at the
     vehicle's NED `position` and `heading` (rad from north) at vehicle time t0. `home` (NED) is
     where RTL goes (default: the origin at the surface). `speed`: the operator's speed, flown
-    until a DO_CHANGE_SPEED item (default: the speed the items before `start_seq` set, else cruise)."""
+    until a DO_CHANGE_SPEED item (default: the speed the items before `start_seq` set, else cruise).
+    `progress(fraction)`: told after each item, the fraction of the items planned (for COMMAND_ACK)."""
     env = envelope
     end_action = end_action or env.end_action
     home = np.zeros(3) if home is None else np.asarray(home, dtype=float)
@@ -62,8 +65,11 @@ def build_mission_plan(mission: Mission, envelope: Envelope, position, heading: 
     b = PathBuilder(position, heading, env, clamp_speed(speed if speed is not None else u, env))
     marks: list[tuple[int, int, str, float, float]] = []   # (seq, command, kind, s, acceptance)
     open_ended = False
+    todo = mission.items[start_seq:]
     try:
-        for item in mission.items[start_seq:]:
+        for k, item in enumerate(todo):
+            if progress is not None:
+                progress(k / len(todo))
             c = item.command
             if c == M.MAV_CMD_DO_CHANGE_SPEED:
                 if item.param2 != -1.0:

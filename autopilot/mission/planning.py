@@ -22,6 +22,7 @@ from autopilot.mission.items import GeodeticOrigin, Mission
 from autopilot.mission.plan import MissionPlan, build_mission_plan
 
 PlanDone = Callable[["MissionPlan | PlanError"], None]
+PlanProgress = Callable[[float], None]     # the fraction of the items planned so far
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,18 +40,20 @@ class PlanJob:
     speed: float | None
 
 
-def run_job(job: PlanJob) -> MissionPlan:
+def run_job(job: PlanJob, progress: PlanProgress | None = None) -> MissionPlan:
     """The plan of `job` (PlanError when the mission cannot be flown from there)."""
     return build_mission_plan(job.mission, job.envelope, job.position, job.heading, origin=job.origin,
-                              home=job.home, t0=job.t0, start_seq=job.start_seq, speed=job.speed)
+                              home=job.home, t0=job.t0, start_seq=job.start_seq, speed=job.speed,
+                              progress=progress)
 
 
 class Planner(Protocol):
-    """Builds plans; `done(plan or PlanError)` is called once per job, on the caller's thread."""
+    """Builds plans; `done(plan or PlanError)` is called once per job, on the caller's thread,
+    `progress(fraction)` now and then before it (background planners)."""
 
     background: bool      # True: `done` comes later (never inside submit)
 
-    def submit(self, job: PlanJob, done: PlanDone) -> None: ...
+    def submit(self, job: PlanJob, done: PlanDone, progress: PlanProgress | None = None) -> None: ...
 
     def close(self) -> None: ...
 
@@ -63,7 +66,7 @@ class InlinePlanner:
     def __init__(self, plan: Callable[[PlanJob], MissionPlan] = run_job):
         self._plan = plan
 
-    def submit(self, job: PlanJob, done: PlanDone) -> None:
+    def submit(self, job: PlanJob, done: PlanDone, progress: PlanProgress | None = None) -> None:
         try:
             plan = self._plan(job)
         except PlanError as exc:

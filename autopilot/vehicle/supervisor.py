@@ -451,8 +451,9 @@ class Supervisor:
         vehicle is when fresh state returns (a hiccup of the state feed must not abort a survey);
         a long one (beyond FS_LINK_TMO) or a lost link aborts to SURFACE, latched: ArduPlane's
         short and long failsafes, PX4's loss delay."""
-        if self.core.failsafe is not reason:
+        if long:                 # a short stale state keeps the mode: a plan being built goes on too
             self._supersede(f"{reason.value} failsafe")
+        if self.core.failsafe is not reason:
             kept = "" if long else (f"; {self.modes.mode.name} resumes if state is back within "
                                     f"{self.config.failsafes.link_timeout:g} s")
             self.emit(Event.critical(f"FAILSAFE {reason.value}: {why}; zero thrust and torque{kept}"))
@@ -542,7 +543,8 @@ class Supervisor:
         self.planning = planning
         token = object()
         self._plan_token = token
-        self.planner.submit(job, lambda result: self._planned(planning, token, result))
+        self.planner.submit(job, lambda result: self._planned(planning, token, result),
+                            lambda fraction: self._plan_progress(planning, token, fraction))
         if planning.pending.outcome is not None:
             return planning.pending.outcome
         if planning.start:
@@ -580,6 +582,10 @@ class Supervisor:
         if planning.start or planning.prefix.startswith("Mission"):
             self.limits.acknowledge()
         planning.pending.finish(Outcome.ok())
+
+    def _plan_progress(self, planning: _Planning, token: object, fraction: float) -> None:
+        if self.planning is planning and self._plan_token is token:
+            planning.pending.progress = fraction
 
     def _plan_failed(self, planning: _Planning, why: str) -> Outcome:
         """The answer to a plan that will not be flown; a new mission AUTO cannot fly: LOITER."""

@@ -6,7 +6,7 @@ event loop, the control loop stood still for the whole plan (0.4 s on a quiet ma
 message at all left the autopilot meanwhile. Judged on the order of events, not on wall time:
 COMMAND_ACK IN_PROGRESS comes first; between it and the final ACCEPTED the autopilot goes on
 telemetering ATTITUDE stamped with advancing vehicle time (each stamp is a control tick's
-state) and its HEARTBEAT still shows STANDBY; after it, AUTO.
+state), any progress it tells only grows, and its HEARTBEAT still shows STANDBY; after it, AUTO.
 """
 
 from __future__ import annotations
@@ -41,11 +41,14 @@ def test_a_200_item_mission_start_in_real_time_is_planned_while_the_loop_ticks(t
                 events.append(("ack", m.result))
                 if m.result != M.MAV_RESULT_IN_PROGRESS:
                     break
+                events.append(("progress", m.progress))
             elif kind == "ATTITUDE":
                 events.append(("attitude", m.time_boot_ms))
             elif kind == "HEARTBEAT":
                 events.append(("heartbeat", m.custom_mode))
         acks = [v for k, v in events if k == "ack"]
+        if not acks or acks[-1] != M.MAV_RESULT_ACCEPTED:
+            g.listen(1.0)                           # the STATUSTEXT saying why trails the ACK
         assert acks and acks[-1] == M.MAV_RESULT_ACCEPTED, f"MISSION_START answers {acks}; {g.telemetry.texts_since(0)}"
         assert acks[0] == M.MAV_RESULT_IN_PROGRESS, f"no IN_PROGRESS before the final ACK: {acks}"
         first = next(i for i, (k, v) in enumerate(events) if k == "ack")
@@ -53,6 +56,8 @@ def test_a_200_item_mission_start_in_real_time_is_planned_while_the_loop_ticks(t
         stamps = [v for k, v in during if k == "attitude"]
         assert len(set(stamps)) >= 2 and stamps == sorted(stamps), \
             f"the control loop did not tick while the plan was built (ATTITUDE stamps {stamps})"
+        progress = [v for k, v in during if k == "progress" and v != 255]
+        assert progress == sorted(progress) and all(0 <= v <= 99 for v in progress), f"IN_PROGRESS progress {progress}"
         modes = [v for k, v in during if k == "heartbeat"]
         assert all(mode == STANDBY for mode in modes), f"the mode changed before the plan was ready: {modes}"
         g.wait_for("HEARTBEAT", 10.0, "HEARTBEAT in AUTO", lambda hb: hb.custom_mode == AUTO)

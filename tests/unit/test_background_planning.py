@@ -14,7 +14,7 @@ import numpy as np
 
 from autopilot.guidance import PlanError
 from autopilot.links.gcs.params import ParamTable
-from autopilot.links.gcs.service import IN_PROGRESS_REPEAT, GcsService
+from autopilot.links.gcs.service import IN_PROGRESS_REPEAT, PROGRESS_PERIOD, GcsService
 from autopilot.links.gcs.telemetry import Snapshot
 from autopilot.mission.items import Mission, waypoint_item
 from autopilot.mission.planning import run_job
@@ -33,12 +33,12 @@ class LaterPlanner:
     def __init__(self):
         self.jobs: list = []
 
-    def submit(self, job, done) -> None:
-        self.jobs.append((job, done))
+    def submit(self, job, done, progress=None) -> None:
+        self.jobs.append((job, done, progress))
 
     def finish(self, index: int = 0) -> None:
-        job, done = self.jobs.pop(index)
-        done(run_job(job))
+        job, done, progress = self.jobs.pop(index)
+        done(run_job(job, progress))
 
     def close(self) -> None:
         pass
@@ -67,6 +67,8 @@ def test_mission_start_answers_in_progress_keeps_the_mode_then_flies_the_plan():
     again = sup.handle(StartMission(0))
     assert again.pending is out.pending and len(planner.jobs) == 1, "a repeated start is the same request"
     view.receive(sup, 0.1)                          # the loops run on while the worker plans
+    planner.jobs[0][2](0.5)
+    assert out.pending.progress == 0.5, "the worker's progress reaches the pending answer"
     planner.finish()
     assert out.pending.outcome == Outcome.ok()
     assert sup.mode is Mode.AUTO and sup.core.reference is sup.runner.progress.plan.reference
@@ -76,7 +78,7 @@ def test_mission_start_answers_in_progress_keeps_the_mode_then_flies_the_plan():
 def test_a_plan_that_cannot_be_made_is_refused_with_the_reason_and_the_mode_kept():
     sup, view, events, planner = armed()
     out = sup.handle(SetMode(int(Mode.AUTO)))
-    job, done = planner.jobs.pop()
+    job, done, _ = planner.jobs.pop()
     done(PlanError("no path from here"))
     assert not out.pending.outcome.accepted and "no path from here" in out.pending.outcome.reason
     assert sup.mode is Mode.GUIDED and sup.runner.progress is None
@@ -99,11 +101,12 @@ def test_a_mode_change_a_disarm_or_a_failsafe_while_planning_supersedes_the_plan
     for interrupt, mode in ((lambda s: s.handle(SetMode(int(Mode.LOITER))), Mode.LOITER),
                             (lambda s: s.handle(Disarm()), Mode.STANDBY),
                             (lambda s: s.enter_failsafe(Failsafe.LINK_LOST, "test"), Mode.SURFACE),
-                            (lambda s: s.gcs_lost("test"), Mode.GUIDED)):
+                            (lambda s: s.gcs_lost("test"), Mode.GUIDED),
+                            (lambda s: s.enter_failsafe(Failsafe.STALE_STATE, "test", long=False), Mode.GUIDED)):
         sup, view, events, planner = armed()
         out = sup.handle(StartMission(0))
         interrupt(sup)
-        if mode is Mode.GUIDED:                     # FS_GCS_ACT continue: nothing changes, the plan stands
+        if mode is Mode.GUIDED:     # FS_GCS_ACT continue, a short stale state: the mode stays, so does the plan
             assert out.pending.outcome is None
             planner.finish()
             assert sup.mode is Mode.AUTO
@@ -174,10 +177,15 @@ def test_the_service_acks_in_progress_repeats_it_then_sends_the_final_ack():
     assert [(a.command, a.result, a.progress) for a in acks] == [(M.MAV_CMD_MISSION_START, M.MAV_RESULT_IN_PROGRESS, 255)]
     service.poll(10.0 + IN_PROGRESS_REPEAT + 0.01)
     assert [a.result for a in link.of("COMMAND_ACK")] == [M.MAV_RESULT_IN_PROGRESS] * 2, "no repeat while running"
+    vehicle.pending.progress = 0.42
+    service.poll(10.0 + IN_PROGRESS_REPEAT + 0.05)
+    assert len(link.of("COMMAND_ACK")) == 2, "a new progress went out sooner than PROGRESS_PERIOD"
+    service.poll(10.0 + IN_PROGRESS_REPEAT + PROGRESS_PERIOD + 0.02)
+    assert link.of("COMMAND_ACK")[-1].progress == 42, [a.progress for a in link.of("COMMAND_ACK")]
     vehicle.pending.finish(Outcome.refused("Mission start refused: superseded while planning (disarmed)"))
     final = link.of("COMMAND_ACK")[-1]
     assert (final.result, final.target_system) == (M.MAV_RESULT_FAILED, 255), final
     assert any("superseded" in t for t in link.texts()), link.texts()
     assert not other.of("COMMAND_ACK"), "the answers go to the asking link only"
     service.poll(20.0)
-    assert len(link.of("COMMAND_ACK")) == 3, "IN_PROGRESS repeated after the final ACK"
+    assert len(link.of("COMMAND_ACK")) == 4, "IN_PROGRESS repeated after the final ACK"

@@ -13,7 +13,8 @@ STATUSTEXT go to every link (MAVLink parameter protocol: "broadcast" so every GC
 
 A command the vehicle answers later (one that plans a mission: `Outcome.pending`) follows the
 MAVLink command protocol for long-running commands: COMMAND_ACK MAV_RESULT_IN_PROGRESS at once
-and again every IN_PROGRESS_REPEAT s (progress unknown, 255), then one final COMMAND_ACK,
+and again every IN_PROGRESS_REPEAT s or PROGRESS_PERIOD s after the progress changed (the
+percentage of the items planned; 255 before the planner said), then one final COMMAND_ACK,
 ACCEPTED or FAILED with the STATUSTEXT saying why (docs/autopilot.md, "Commands that plan").
 """
 
@@ -48,6 +49,7 @@ FTP_OPEN_OPCODES = {M.MAV_FTP_OPCODE_OPENFILERO, M.MAV_FTP_OPCODE_OPENFILEWO, M.
 HEARTBEAT_PERIOD = 1.0     # s wall
 INT32_MAX = 2 ** 31 - 1    # MESSAGE_INTERVAL.interval_us is an int32 (about 36 minutes)
 IN_PROGRESS_REPEAT = 1.0   # s wall between COMMAND_ACK IN_PROGRESS of a command still running
+PROGRESS_PERIOD = 0.2      # s wall at least between two IN_PROGRESS telling a new progress
 PROGRESS_UNKNOWN = 255     # COMMAND_ACK.progress when the percentage is not known (MAVLink)
 
 
@@ -117,7 +119,8 @@ class GcsService:
         #: each PARAM_REQUEST_LIST (where ArduPilot re-sends its banner), so a late GCS sees it
         self.greeting: tuple[Event, ...] = ()
         self._greeted: set[int] = set()
-        #: commands answered IN_PROGRESS and not yet finished: [link, command id, requester, next repeat]
+        #: commands answered IN_PROGRESS, not yet finished: [link, command id, requester, pending,
+        #: next repeat, earliest progress update, progress last told]
         self._running: list[list] = []
 
     # -- outgoing -----------------------------------------------------------------------------
@@ -227,11 +230,11 @@ class GcsService:
             self._boot = now
         self._check_gcs(now)
         for entry in self._running:
-            link, command, requester, due = entry
-            if now >= due:
-                entry[3] = now + IN_PROGRESS_REPEAT
-                link.send(M.MAVLink_command_ack_message(command, M.MAV_RESULT_IN_PROGRESS, PROGRESS_UNKNOWN, 0,
-                                                        *requester))
+            link, command, requester, pending, due, earliest, told = entry
+            progress = _percent(pending.progress)
+            if now >= due or (progress != told and now >= earliest):
+                entry[4:] = [now + IN_PROGRESS_REPEAT, now + PROGRESS_PERIOD, progress]
+                link.send(M.MAVLink_command_ack_message(command, M.MAV_RESULT_IN_PROGRESS, progress, 0, *requester))
         snap: Snapshot | None = None
         if now >= self._next_heartbeat:
             self._next_heartbeat = now + HEARTBEAT_PERIOD
@@ -279,7 +282,7 @@ class GcsService:
     def _follow(self, link: GcsLink, command: int, msg, pending, now: float) -> None:
         """A command answered IN_PROGRESS: repeat that until `pending` finishes, then the final ACK."""
         requester = (msg.get_srcSystem(), msg.get_srcComponent())
-        entry = [link, command, requester, now + IN_PROGRESS_REPEAT]
+        entry = [link, command, requester, pending, now + IN_PROGRESS_REPEAT, now + PROGRESS_PERIOD, PROGRESS_UNKNOWN]
         self._running.append(entry)
 
         def finished(outcome: Outcome) -> None:
@@ -473,6 +476,13 @@ class GcsService:
         header = FTP_HEADER.pack((seq + 1) & 0xFFFF, session, M.MAV_FTP_OPCODE_NAK, 1, opcode, 0, 0, 0)
         body = (header + bytes([error])).ljust(251, b"\x00")
         return M.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(), list(body))
+
+
+def _percent(fraction: float | None) -> int:
+    """COMMAND_ACK.progress: 0–99 while running (100 is the final ACK's), 255 when unknown."""
+    if fraction is None or not math.isfinite(fraction):
+        return PROGRESS_UNKNOWN
+    return int(min(99.0, max(0.0, fraction * 100.0)))
 
 
 def _param_id(raw) -> str:
