@@ -8,7 +8,8 @@ max (after the scheduler's skip, so at most a period), the longest gap between t
 ticks, and the missed deadlines; `none`
 is the same window without planning, the share the machine's load takes anyway.
 
-    PYTHONPATH=. python benchmarks/bench_planning.py [--items 200 1000] [--how inline thread process]
+    PYTHONPATH=. python benchmarks/bench_planning.py [--items 200 1000] [--how none inline thread process]
+        [--nice 10]
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from autopilot.control.reference import CircleReference
 from autopilot.frames import StateFrame
 from autopilot.mission.items import GeodeticOrigin
 from autopilot.mission.planning import PlanJob, run_job
-from autopilot.runtime.planner_pool import ProcessPlanner
+from autopilot.runtime.planner_pool import WORKER_NICE, ProcessPlanner
 from autopilot.runtime.scheduler import RealTimeScheduler
 from autopilot.vehicle.core import ControlCore
 from auv_tools.restart_drill import survey_mission
@@ -81,8 +82,8 @@ async def one(how: str, items: int, planner: ProcessPlanner | None) -> dict:
             "gap_ms": float(gap * 1e3), "missed": missed, "missed_pct": 100.0 * missed / max(1, missed + len(window))}
 
 
-async def main(items_list, hows) -> None:
-    planner = ProcessPlanner(CONFIG.mission) if "process" in hows else None
+async def main(items_list, hows, nice: int) -> None:
+    planner = ProcessPlanner(CONFIG.mission, nice=nice) if "process" in hows else None
     if planner is not None:
         planner.warm.result()                           # started and warmed, as at boot
     for items in items_list:
@@ -100,7 +101,8 @@ async def main(items_list, hows) -> None:
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--items", type=int, nargs="+", default=[200, 1000])
+    ap.add_argument("--nice", type=int, default=WORKER_NICE, help="the worker's nice increment")
     ap.add_argument("--how", nargs="+", default=["none", "inline", "thread", "process"],
                     choices=["none", "inline", "thread", "process"])
     a = ap.parse_args()
-    asyncio.run(main(a.items, a.how))
+    asyncio.run(main(a.items, a.how, a.nice))

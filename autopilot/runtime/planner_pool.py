@@ -33,7 +33,7 @@ PROGRESS_STEP = 0.05   # the worker reports its progress in steps of this fracti
 _progress_pipe: Connection | None = None   # in the worker: where progress goes
 
 
-def _worker_init(control_cpu: int, pipe: Connection) -> None:
+def _worker_init(control_cpu: int, nice: int, pipe: Connection) -> None:
     """Off SCHED_FIFO/RR, off the control loop's CPU (when there is another), niced."""
     global _progress_pipe
     _progress_pipe = pipe
@@ -49,7 +49,7 @@ def _worker_init(control_cpu: int, pipe: Connection) -> None:
             os.sched_setaffinity(0, cpus)
     except (OSError, AttributeError):
         pass
-    os.nice(WORKER_NICE)
+    os.nice(nice)
 
 
 def _plan_in_worker(job: PlanJob, ticket: int):
@@ -73,8 +73,8 @@ def warm_up_job(envelope: Envelope) -> PlanJob:
 class ProcessPlanner:
     background = True
 
-    def __init__(self, envelope: Envelope, control_cpu: int = -1):
-        self._control_cpu = control_cpu
+    def __init__(self, envelope: Envelope, control_cpu: int = -1, nice: int = WORKER_NICE):
+        self._control_cpu, self._nice = control_cpu, nice
         self._context = multiprocessing.get_context("spawn")
         self._progress_in, self._progress_out = self._context.Pipe(duplex=False)
         self._pool = self._start()
@@ -86,7 +86,7 @@ class ProcessPlanner:
 
     def _start(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=1, mp_context=self._context, initializer=_worker_init,
-                                   initargs=(self._control_cpu, self._progress_out))
+                                   initargs=(self._control_cpu, self._nice, self._progress_out))
 
     def submit(self, job: PlanJob, done: PlanDone, progress: PlanProgress | None = None) -> None:
         """Plan `job` in the worker; `done` and `progress` run on the calling event loop. A job

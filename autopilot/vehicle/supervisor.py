@@ -301,10 +301,10 @@ class Supervisor:
         if self._goto is not None and self.modes.mode in (Mode.GUIDED, Mode.LOITER):
             xi, heading, t = self._pose()       # a GUIDED position or RTL: on to the same point
             self.core.retarget(guided_to(xi, heading, self._goto, self.envelope(), speed=speed, t0=t), 0.0)
-        elif self.planning is not None:
-            self._replan(self.planning)         # the plan being built: again, at the new speed
-        elif self.modes.mode in (Mode.AUTO, Mode.LOITER, Mode.SURFACE):
+        elif self.modes.mode in (Mode.LOITER, Mode.SURFACE) or (self.modes.mode is Mode.AUTO and self.planning is None):
             self._fly(self.modes.mode)          # replan from here at the new speed
+        if self.planning is not None:
+            self._replan(self.planning)         # the plan being built: again, at the new speed
         return Outcome.ok()
 
     def return_to_launch(self) -> Outcome:

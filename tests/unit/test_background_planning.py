@@ -18,7 +18,7 @@ from autopilot.links.gcs.service import IN_PROGRESS_REPEAT, PROGRESS_PERIOD, Gcs
 from autopilot.links.gcs.telemetry import Snapshot
 from autopilot.mission.items import Mission, waypoint_item
 from autopilot.mission.planning import run_job
-from autopilot.requests import Arm, ChangeSpeed, Disarm, Outcome, Pending, SetMode, StartMission
+from autopilot.requests import Arm, ChangeSpeed, Disarm, GuidedPosition, Outcome, Pending, SetMode, StartMission
 from autopilot.vehicle.core import Failsafe
 from autopilot.vehicle.modes import Mode
 from gcs_fakes import M, FakeLink, QuietVehicle, wire
@@ -136,6 +136,7 @@ def test_in_auto_a_new_mission_is_flown_only_once_planned_and_only_the_newest():
 
 def test_a_speed_change_while_planning_plans_again_at_that_speed():
     sup, view, events, planner = armed()
+    sup.handle(GuidedPosition(np.array([20.0, 10.0, 5.0])))     # GUIDED runs to a point meanwhile
     out = sup.handle(StartMission(0))
     assert sup.handle(ChangeSpeed(0.5)).accepted
     assert len(planner.jobs) == 2 and planner.jobs[1][0].speed == 0.5
