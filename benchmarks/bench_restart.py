@@ -49,13 +49,14 @@ def check_boot(rig: Rig, r, pid: int) -> None:
         raise RuntimeError(f"a damaged state file after a kill:\n{text}")
 
 
-ABORTED = []      # MISSION_STARTs that the stall of planning aborted (stale_state in real time)
+ABORTED = []      # MISSION_STARTs that a failsafe aborted before `seconds` of AUTO (real time, busy machine)
 
 
 def fly(rig: Rig, seconds: float) -> None:
-    """Arm, MISSION_START, `seconds` of AUTO. The mission is planned on the autopilot's event
-    loop (~25 ms per item here): in real time on a busy machine that can trip stale_state,
-    which aborts to SURFACE; then start again (counted in ABORTED)."""
+    """Arm, MISSION_START, `seconds` of AUTO. In real time the mission is planned in the
+    autopilot's worker process (docs/autopilot.md, "Commands that plan"), so the start no
+    longer stalls the loop; a failsafe on a busy machine can still abort to SURFACE: then
+    start again (counted in ABORTED)."""
     rig.gcs.arm(timeout=10.0)
     for _ in range(5):
         t0 = time.monotonic()
