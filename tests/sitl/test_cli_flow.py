@@ -1,7 +1,8 @@
 """SITL tier: the operator's flow through the `auv` CLI against auv-sim + auv-autopilot in
 lockstep: upload a waypoint mission, download it back identical, read and set parameters,
-arm, AUTO, start, and see every waypoint reached in order near its position; a rejected
-upload and a rejected parameter keep what was in force and exit 1 with the right code."""
+arm, AUTO and start, and see every waypoint reached in order near its position; a mode
+refused and one accepted; a rejected upload and a rejected parameter keep what was in force
+and exit 1 with the right code."""
 
 from __future__ import annotations
 
@@ -69,9 +70,11 @@ def test_cli_uploads_flies_and_reports_every_waypoint_in_order(paced_vehicle, tm
     bad = auv("param", "set", "FS_GCS_TMO", "1e6", *url)
     assert bad.returncode == 1 and "kept 7.5" in bad.stderr, f"an out-of-range set must exit 1 keeping 7.5: {bad.stderr}"
 
+    # AUTO and the follow in one process: AUTO flies the mission at once, and at x10 the start
+    # of another `auv` process under load is tens of simulated seconds, in which item 1 can be
+    # reached before anyone listens (seen once at load 8). `auv mode` is flown in the next test.
     ok(auv("arm", *url), "arm")
-    ok(auv("mode", "auto", *url), "mode auto")
-    run = ok(auv("start", "--wait", "--wait-timeout", "300", *url, timeout=360), "start --wait")
+    run = ok(auv("start", "--auto", "--wait", "--wait-timeout", "300", *url, timeout=360), "start --auto --wait")
     check_waypoints_reached(run.stdout, sent, REACH_TOLERANCE_M, f"{run.stderr}\n{vehicle.tails()}")
 
     snap = json.loads(ok(auv("monitor", "--once", "--json", "--listen", "1.5", *url), "monitor --once").stdout)
@@ -89,6 +92,8 @@ def test_cli_refusals_and_timeouts_exit_1_with_the_reason(vehicle, tmp_path):
     refused = auv("mode", "auto", *url)
     assert refused.returncode == 1, f"AUTO without a mission must be refused, got {refused.returncode}"
     assert "MAV_RESULT_DENIED" in refused.stderr and "mission" in refused.stderr, refused.stderr
+    accepted = ok(auv("mode", "loiter", *url), "mode loiter")
+    assert "mode LOITER" in accepted.stderr, accepted.stderr
     ok(auv("disarm", *url), "disarm")
     nobody = auv("arm", "--connect", f"udpin:127.0.0.1:{free_port('mavlink')}", "--timeout", "0.5")
     assert nobody.returncode == 1 and "no HEARTBEAT" in nobody.stderr, nobody.stderr
