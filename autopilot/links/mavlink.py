@@ -23,7 +23,6 @@ id) and frames with the wrong frames or non-finite values are dropped and counte
 
 from __future__ import annotations
 
-import binascii
 import errno
 import math
 import os
@@ -72,30 +71,6 @@ _ODOMETRY_OUT = _ODOMETRY(0, 0, 0, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0
 _HIL_OUT = _HIL(0, [0.0] * 16, 0, 0)
 
 
-_BIT_REVERSED = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
-_V2_HEADER = struct.Struct("<BBBBBBBHB")   # magic, len, incompat, compat, seq, sysid, compid, msgid (24 bits)
-_V2_OVERHEAD = _V2_HEADER.size + 2         # header and CRC of an unsigned MAVLink 2 frame
-
-
-def x25crc(data: bytes) -> int:
-    """MAVLink's CRC (X.25, CRC-16/MCRF4XX: pymavlink's x25crc) in C: the reflected CRC is
-    binascii's CRC-CCITT of the bit-reversed bytes, bit-reversed. pymavlink's is a Python loop
-    over the bytes, the largest part of framing a frame."""
-    c = binascii.crc_hqx(data.translate(_BIT_REVERSED), 0xFFFF)
-    return _BIT_REVERSED[c & 0xFF] << 8 | _BIT_REVERSED[c >> 8]
-
-
-def _frame(mav, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
-    """An unsigned MAVLink 2 frame of `payload`, the bytes pymavlink's MAVLink_message._pack
-    makes (trailing zeros trimmed, the codec's seq and ids; tests/unit/test_mavlink_codec.py)."""
-    body = payload.rstrip(b"\0") or payload[:1]
-    head = _V2_HEADER.pack(mavlink2.PROTOCOL_MARKER_V2, len(body), 0, 0, mav.seq, mav.srcSystem,
-                           mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16)
-    frame = head + body
-    crc = x25crc(frame[1:] + bytes((crc_extra,)))
-    return frame + bytes((crc & 0xFF, crc >> 8))
-
-
 class _Wanted(NamedTuple):
     """A frame of the message this end takes, checked by pymavlink's framing and CRC, its
     payload zero-padded to full length (MAVLink 2 trims trailing zeros)."""
@@ -106,8 +81,8 @@ class _Wanted(NamedTuple):
 
 class _BusCodec(mavlink2.MAVLink):
     """pymavlink's MAVLink 2 codec; an unsigned frame of `want` (ODOMETRY or HIL_ACTUATOR_CONTROLS)
-    comes out of parse_buffer (or `whole_frame`) as a _Wanted (its CRC checked here with the
-    CRC extra, by `x25crc`), everything else as pymavlink's own message objects."""
+    comes out of parse_buffer as a _Wanted (its CRC checked here with pymavlink's x25crc and CRC
+    extra), everything else as pymavlink's own message objects."""
 
     def __init__(self, file, want: int, **kwargs):
         super().__init__(file, **kwargs)
@@ -120,34 +95,14 @@ class _BusCodec(mavlink2.MAVLink):
         if (msgbuf[0] != mavlink2.PROTOCOL_MARKER_V2 or msgbuf[2] != 0 or self.signing.secret_key is not None
                 or (msgbuf[7] | msgbuf[8] << 8 | msgbuf[9] << 16) != self._want or len(msgbuf) != msgbuf[1] + 12):
             return super().decode(msgbuf)
-        if x25crc(bytes(msgbuf[1:-2]) + self._want_crc_extra) != (msgbuf[-2] | msgbuf[-1] << 8) \
-                and not mavlink2.MAVLINK_IGNORE_CRC:
+        crc = mavlink2.x25crc(msgbuf[1:-2] + self._want_crc_extra)
+        if crc.crc != (msgbuf[-2] | msgbuf[-1] << 8) and not mavlink2.MAVLINK_IGNORE_CRC:
             raise mavlink2.MAVError(f"invalid MAVLink CRC in msgID {self._want}")
         payload = bytes(msgbuf[10:-2])
         size = self._want_size
         if len(payload) != size:
             payload = (payload + bytes(size))[:size]
         return _Wanted(msgbuf[5], payload)
-
-    def whole_frame(self, data: bytes) -> _Wanted | None:
-        """`data` as a _Wanted when it is exactly one unsigned MAVLink 2 frame of `want` with a
-        good CRC and the parser holds nothing (a datagram, or a stream read that ended on a
-        frame boundary): what parse_buffer would return for it, without its byte-by-byte
-        state machine. None: parse it with parse_buffer."""
-        n = len(data)
-        if (n < _V2_OVERHEAD or data[0] != mavlink2.PROTOCOL_MARKER_V2 or n != data[1] + _V2_OVERHEAD or data[2] != 0
-                or (data[7] | data[8] << 8 | data[9] << 16) != self._want or self.signing.secret_key is not None
-                or self.buf_len() != 0 or mavlink2.MAVLINK_IGNORE_CRC):
-            return None
-        if x25crc(data[1:-2] + self._want_crc_extra) != (data[-2] | data[-1] << 8):
-            return None                 # parse_buffer makes it BAD_DATA and counts it
-        self.total_bytes_received += n
-        self.total_packets_received += 1
-        payload = data[10:-2]
-        size = self._want_size
-        if len(payload) != size:
-            payload = (payload + bytes(size))[:size]
-        return _Wanted(data[5], payload)
 
 
 def _floats(v) -> list:
@@ -261,7 +216,7 @@ class MavlinkTransport(Transport):
                                       *_floats(f.Omega)) + _ODOMETRY_COVARIANCES + _ODOMETRY_TAIL.pack(
             mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD, int(f.epoch) & 0xFF,
             ESTIMATOR_TYPE_SIM_LOCKSTEP if f.lockstep else ESTIMATOR_TYPE_REALTIME, 100)
-        return self._frame(_ODOMETRY_OUT, mavlink2.MAVLINK_MSG_ID_ODOMETRY, _ODOMETRY.crc_extra, payload)
+        return _ODOMETRY_OUT._pack(self._mav, _ODOMETRY.crc_extra, payload)
 
     def encode_actuators(self, f: ActuatorFrame) -> bytes:
         """ActuatorFrame → HIL_ACTUATOR_CONTROLS bytes. The lockstep flag echoes the state
@@ -272,14 +227,7 @@ class MavlinkTransport(Transport):
             controls = f.channels.tolist()
         payload = _HIL_PAYLOAD.pack(int(f.time_usec), HIL_FLAG_LOCKSTEP if self._peer_lockstep else 0, *controls,
                                     mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if f.armed else 0)
-        return self._frame(_HIL_OUT, mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS, _HIL.crc_extra, payload)
-
-    def _frame(self, message, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
-        """Framed by `_frame`, or by pymavlink's _pack when the codec signs what it sends."""
-        mav = self._mav
-        if mav.signing.sign_outgoing:
-            return message._pack(mav, crc_extra, payload)
-        return _frame(mav, msg_id, crc_extra, payload)
+        return _HIL_OUT._pack(self._mav, _HIL.crc_extra, payload)
 
     _peer_lockstep = False
 
@@ -331,10 +279,6 @@ class MavlinkTransport(Transport):
             return False
         if isinstance(data, str):
             data = data.encode("latin-1")
-        whole = self._mav.whole_frame(data)
-        if whole is not None:
-            self._pending.append(whole)
-            return True
         msgs = self._mav.parse_buffer(data)
         if msgs:
             self._pending.extend(msgs)

@@ -148,23 +148,3 @@ def test_a_signed_frame_takes_pymavlinks_path_to_the_same_frame():
     frame, stats = _fast("autopilot", signed)
     unsigned, _ = _fast("autopilot", vehicle.encode_state(f))
     assert stats["rx"] == 1 and _same(frame, unsigned)
-
-
-def test_the_crc_is_pymavlinks_x25():
-    rng = np.random.default_rng(7)
-    for n in [0, 1, 2, 3, 17, 50, 260]:
-        data = rng.integers(0, 256, size=n, dtype=np.uint8).tobytes()
-        assert mavlink_link.x25crc(data) == M.x25crc(data).crc, n
-
-
-def test_a_frame_split_across_reads_or_two_in_one_read_takes_pymavlinks_parser_to_the_same_frames():
-    """The whole-frame shortcut takes only a read that is exactly one frame; anything else
-    (a stream read cut mid-frame, two frames in one read) is pymavlink's parser's."""
-    vehicle, _ = end("vehicle")
-    fs = list(states(np.random.default_rng(8)))[:3]
-    bufs = [vehicle.encode_state(f) for f in fs]
-    t, conn = end("autopilot")
-    conn.chunks += [bufs[0][:7], bufs[0][7:] + bufs[1], bufs[2]]
-    got = [t.recv(0.0) for _ in range(3)]
-    alone = [_fast("autopilot", b)[0] for b in bufs]
-    assert all(g is not None and _same(g, a) for g, a in zip(got, alone)) and t.stats["rx"] == 3
