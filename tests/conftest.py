@@ -27,7 +27,8 @@ def _compile_kernels():
     test workers load them instead of each compiling for tens of seconds (more than a child's
     60 s start-up allowance on a loaded machine). A few short closed loops reach them all (the
     simulated vehicle's RK4, both laws' outer/inner loops, step() and derivatives, the baseline,
-    REMUS 100's dynamics and the allocation in every controller's saturation stage)."""
+    REMUS 100's dynamics and the allocation in every controller's saturation stage), and the
+    autopilot's own warm-up (outer and inner apart, as in real time, and fused, as in lockstep)."""
     import numpy as np
 
     from autopilot.config import load_autopilot_config
@@ -36,6 +37,7 @@ def _compile_kernels():
     from autopilot.control.reference import CircleReference
     from autopilot.frames import StateFrame
     from autopilot.vehicle.core import ControlCore
+    from autopilot.runtime.app import warm_up
     from autopilot.vehicle_file import read_vehicle_file
     from auv_tools.offline.closed_loop import run_closed_loop
     from simulator.scenario import load_scenario
@@ -56,6 +58,12 @@ def _compile_kernels():
     for profile in ("tuned", "paper", "baseline"):
         run_closed_loop(make_controller(profile, remus.autopilot, remus.profiles), load_vehicle("remus100"),
                         load_scenario(remus.scenario), duration=0.05)
+    dt = load_autopilot_config().rates.control_dt
+    controllers = [TrackingController(params._replace(law=law)) for law in ("proposed", "simple")]
+    controllers += [make_controller("baseline")]
+    controllers += [make_controller(p, remus.autopilot, remus.profiles) for p in ("tuned", "paper", "baseline")]
+    for controller in controllers:
+        warm_up(controller, CircleReference(), controller.params.limits, dt, lockstep=True)
 
 
 def pytest_configure(config):

@@ -62,6 +62,21 @@ SILENT_POLL_AFTER = 0.2       # s wall without a frame after which housekeeping 
 ZERO_PERIOD = 0.1             # s wall between zero frames while the link is lost
 
 
+def warm_up(controller, reference, limits, dt: float, lockstep: bool) -> None:
+    """Run one frame of the path the loops will run, on a throwaway core and a dummy state: the
+    state check, then outer and inner apart (the real-time loops; step() inside for a
+    single-rate law), and in lockstep also both in one call, as at a frame where both are due.
+    The tests' one-time compilation (tests/conftest.py) runs it too."""
+    dummy = StateFrame(0, 0, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]), np.zeros(3))
+    StateInput(period=dt).classify(dummy)
+    core = ControlCore(controller, reference, limits)
+    core.arm()
+    core.outer_tick(dummy, dt)
+    core.inner_tick(dummy, dt)
+    if lockstep:
+        lockstep_deadline(0.0, 0.0, 0, dt, math.nan)
+        core.outer_inner_tick(dummy, dt, dt)
+
 @dataclass
 class AppOptions:
     vehicle_link: str
@@ -235,23 +250,10 @@ class AutopilotApp:
                 "transport": self.opt.transport}
 
     def _warm_up(self) -> None:
-        """Run one frame of the path the loops will run (the state check, then outer and inner
-        apart, and both in one call at a lockstep frame where both are due, for a multi-rate
-        law; step() for a single-rate one), on a throwaway core and a dummy state, before the
-        link opens: compiling or loading the kernels must not stall the first real frames (the
-        vehicle would re-send)."""
-        dummy = StateFrame(0, 0, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]),
-                           np.zeros(3))
-        StateInput(period=self.config.rates.control_dt).classify(dummy)
+        """Compile or load the kernels before the link opens (`warm_up`): that must not stall
+        the first real frames (the vehicle would re-send)."""
         reference = self.mission.reference if self.mission is not None else CircleReference()
-        core = ControlCore(self.core.controller, reference, self.core.limits)
-        core.arm()
-        dt = self.config.rates.control_dt
-        core.outer_tick(dummy, dt)
-        core.inner_tick(dummy, dt)
-        if self.opt.lockstep:
-            lockstep_deadline(0.0, 0.0, 0, dt, math.nan)
-            core.outer_inner_tick(dummy, dt, dt)
+        warm_up(self.core.controller, reference, self.core.limits, self.config.rates.control_dt, self.opt.lockstep)
 
     async def _stop_after(self, seconds: float) -> None:
         await asyncio.sleep(seconds)
