@@ -45,6 +45,72 @@ def norm(a):
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
+# The law's small products in scalar arithmetic: numba hands each `a @ b`, `M @ v`, `M.T @ v`,
+# `A @ B` to BLAS, whose call overhead (~140 ns) dwarfs the 3 to 48 multiply-adds of the
+# control law's operands (3-vectors, 3×3 rotations, the fins' 3×4 effectiveness). The sums run
+# left to right, so the results differ from BLAS's in their last bits only (docs/BENCHMARKS.md).
+
+@njit(cache=True)
+def dot3(a, b):
+    """aᵀb of two 3-vectors, without the BLAS call of `a @ b`."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit(cache=True)
+def dot(a, b):
+    """aᵀb of two vectors of any (small) length, without the BLAS call of `a @ b`."""
+    acc = 0.0
+    for i in range(a.shape[0]):
+        acc += a[i] * b[i]
+    return acc
+
+
+@njit(cache=True)
+def col_dot(M, j, v):
+    """M[:, j]ᵀ v of a 3-row matrix (e1ᵀRᵀv: the body-x part of a NED vector), without a copy
+    of the strided column or a BLAS call."""
+    return M[0, j] * v[0] + M[1, j] * v[1] + M[2, j] * v[2]
+
+
+@njit(cache=True)
+def mat_vec(M, v):
+    """M v (a new vector) of a small matrix, R v for a rotation, without the BLAS call of `M @ v`."""
+    out = np.empty(M.shape[0])
+    for i in range(M.shape[0]):
+        acc = 0.0
+        for k in range(M.shape[1]):
+            acc += M[i, k] * v[k]
+        out[i] = acc
+    return out
+
+
+@njit(cache=True)
+def mat_t_vec(M, v):
+    """Mᵀ v (a new vector) of a small matrix, Rᵀv (NED to body) for a rotation, without
+    `M.T @ v`'s BLAS call."""
+    out = np.empty(M.shape[1])
+    for j in range(M.shape[1]):
+        acc = 0.0
+        for k in range(M.shape[0]):
+            acc += M[k, j] * v[k]
+        out[j] = acc
+    return out
+
+
+@njit(cache=True)
+def mat_mul(A, B):
+    """A B (a new matrix) of small matrices (either may be a transposed view), without the BLAS
+    call of `A @ B`."""
+    out = np.empty((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            acc = 0.0
+            for k in range(A.shape[1]):
+                acc += A[i, k] * B[k, j]
+            out[i, j] = acc
+    return out
+
+
 @njit(cache=True)
 def quat_to_rot(q):
     """R (body → NED) of the unit quaternion q = (w, x, y, z)."""

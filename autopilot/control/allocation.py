@@ -52,6 +52,7 @@ import numpy as np
 from numba import njit
 
 from autopilot.control.layout import Layout
+from autopilot.geometry import dot, mat_mul, mat_t_vec, mat_vec
 
 N_FINS = 4
 FIN_NAMES = ("top", "bottom", "port", "starboard")
@@ -258,7 +259,7 @@ def box_qp(H, f, lim):
                 kkt = False                           # moving off this bound would lower the cost
         if kkt:
             return cand.copy(), n - m
-        cost = 0.5 * (cand @ (H @ cand)) - f @ cand
+        cost = 0.5 * dot(cand, mat_vec(H, cand)) - dot(f, cand)
         if cost < best_cost:
             best, best_cost = cand.copy(), cost
     return best, n                                    # numerically degenerate: the best feasible point
@@ -277,14 +278,14 @@ def _null_vector(B):
                - B[0, b] * (B[1, a] * B[2, c] - B[1, c] * B[2, a])
                + B[0, c] * (B[1, a] * B[2, b] - B[1, b] * B[2, a]))
         nvec[j] = det if j % 2 == 0 else -det
-    return nvec, nvec @ nvec
+    return nvec, dot(nvec, nvec)
 
 
 @njit(cache=True)
 def _exact(B, Gamma, lim, nvec, nn):
     """(δ, True) with B δ = Γ and |δ_j| ≤ lim, the one of least norm, when one exists (rank 3):
     δ = B⁺Γ + z n over the interval of z the limits leave, z closest to 0; else (·, False)."""
-    G = B @ B.T                                        # B⁺ = Bᵀ (B Bᵀ)⁻¹ at rank 3, by Cramer's rule
+    G = mat_mul(B, B.T)                                # B⁺ = Bᵀ (B Bᵀ)⁻¹ at rank 3, by Cramer's rule
     det = (G[0, 0] * (G[1, 1] * G[2, 2] - G[1, 2] * G[2, 1]) - G[0, 1] * (G[1, 0] * G[2, 2] - G[1, 2] * G[2, 0])
            + G[0, 2] * (G[1, 0] * G[2, 1] - G[1, 1] * G[2, 0]))
     y = np.empty(3)
@@ -293,7 +294,7 @@ def _exact(B, Gamma, lim, nvec, nn):
         M[:, k] = Gamma
         y[k] = (M[0, 0] * (M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]) - M[0, 1] * (M[1, 0] * M[2, 2] - M[1, 2] * M[2, 0])
                 + M[0, 2] * (M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0])) / det
-    d0 = B.T @ y
+    d0 = mat_t_vec(B, y)
     lo, hi = -np.inf, np.inf
     for j in range(N_FINS):
         if nvec[j] > 0.0:
@@ -329,16 +330,16 @@ def allocate_fins(A, Gamma, V):
     if rank3:
         delta, ok = _exact(B, Gamma, lim, nvec, nn)
         if ok:
-            return delta, B @ delta, B
+            return delta, mat_vec(B, delta), B
         P_N = np.outer(nvec, nvec) / nn               # projector on the null space of B
     else:
         P_N = np.eye(N_FINS) - np.linalg.pinv(B) @ B
     W2 = A[_A.weights] * A[_A.weights]
     BtW2 = B.T * W2                                   # Bᵀ W²
-    H0 = BtW2 @ B
+    H0 = mat_mul(BtW2, B)
     eps = A[_A.regularisation] * max(np.trace(H0) / N_FINS, 1e-300)
-    delta, _ = box_qp(H0 + eps * P_N, BtW2 @ Gamma, lim)
-    return delta, B @ delta, B
+    delta, _ = box_qp(H0 + eps * P_N, mat_vec(BtW2, Gamma), lim)
+    return delta, mat_vec(B, delta), B
 
 
 # -- propeller ----------------------------------------------------------------------------------------

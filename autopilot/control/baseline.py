@@ -40,6 +40,7 @@ from autopilot.control.params import ControlModel, Limits, check_model, read_lim
 from autopilot.control.reference import ReferenceSample
 from autopilot.control.allocation import NONE as NO_ALLOCATION
 from autopilot.control.saturation import saturation_stage
+from autopilot.geometry import dot3, mat_vec, norm
 
 
 class BaselineGains(NamedTuple):
@@ -162,11 +163,11 @@ def _baseline_tick(P, A, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
     phi = math.atan2(R[2, 1], R[2, 2])
     theta = -math.asin(_clamp(R[2, 0], -1.0, 1.0))
     psi = math.atan2(R[1, 0], R[0, 0])
-    v = R @ V
+    v = mat_vec(R, V)
     # constant-bearing guidance toward the moving reference point
     e = xi_r - xi
-    v_d = v_r + U_a * e / math.sqrt(e @ e + Delta * Delta)
-    speed_d = math.sqrt(v_d @ v_d)
+    v_d = v_r + U_a * e / math.sqrt(dot3(e, e) + Delta * Delta)
+    speed_d = norm(v_d)
     if speed_d > speed_max:
         v_d = v_d * (speed_max / speed_d)
         speed_d = speed_max
@@ -193,7 +194,7 @@ def _baseline_tick(P, A, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
 
     # speed: PI on the speed over ground |v| (what the guidance commands; the surge speed
     # alone would miss the crab angle's share) with a drag feed-forward
-    e_u = speed_d - math.sqrt(v @ v)
+    e_u = speed_d - norm(v)
     T_cmd = k_dl1 * speed_d + k_dq1 * speed_d * speed_d + m1 * (g.k_pu * e_u + g.k_iu * S[_S.I_u])
     # attitude: PID on yaw and pitch, PD on roll, derivative on the measured rates
     e_psi = _wrap(psi_d - psi)

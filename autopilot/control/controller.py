@@ -34,7 +34,7 @@ from autopilot.control.reference import ReferenceSample
 from autopilot.control.allocation import NONE as NO_ALLOCATION
 from autopilot.control.rejoin import JOIN, virtual_reference
 from autopilot.control.saturation import clip_axis, saturation_stage
-from autopilot.geometry import cross
+from autopilot.geometry import cross, dot3, mat_t_vec, mat_vec, norm
 
 DIAG = Layout([
     ("xi_tilde", 3, "m"),              # ξ − ξ_r
@@ -185,20 +185,20 @@ def _diag_inner(diag, Omega_tilde, Gamma_cmd):
 def _rotate_on_sphere(u, Omega_u, dt):
     """u(t+dt) for u̇ = u × Ω_u with Ω_u held: a rotation by −Ω_u dt (Rodrigues), so u stays on S²."""
     w = -Omega_u
-    angle = np.sqrt(w @ w) * dt
+    angle = norm(w) * dt
     if angle < 1e-12:
         out = u + dt * cross(u, Omega_u)
     else:
-        k = w / np.sqrt(w @ w)
-        out = u * np.cos(angle) + cross(k, u) * np.sin(angle) + k * (k @ u) * (1.0 - np.cos(angle))
-    return out / np.sqrt(out @ out)
+        k = w / norm(w)
+        out = u * np.cos(angle) + cross(k, u) * np.sin(angle) + k * dot3(k, u) * (1.0 - np.cos(angle))
+    return out / norm(out)
 
 
 @njit(cache=True)
 def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, join, guard,
            I, I_dot, u, f_filt, f_init, J, xi, R, V, Omega, xi_r_true, v_r, a_r, j_r, dt):
     """Outer loop and its state updates: (T, Ω_d, Ω̇_d) and the next I_ξ̃, İ_ξ̃, u, f_filt, join."""
-    v = R @ V
+    v = mat_vec(R, V)
     xi_r, v_r, a_r, j_r, J_next, join_offset_norm = virtual_reference(
         join, model, limits, J, xi, R, V, xi_r_true, v_r, a_r, j_r, dt)
     xi_tilde = xi - xi_r                                        # (6)
@@ -216,7 +216,7 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
     j_bar = j_r - K_I * I_dddot
     y_bar = gains.K_xi * (xi - xi_bar)                          # ȳ = K_ξ ξ̄̃ (31), (36)
     y_bar_dot = gains.K_xi * (v - v_bar)                        # ṽ̄ = ṽ + K_I İ (31), C4
-    p = R @ (model.M_diag * V)                                  # p = R M V
+    p = mat_vec(R, model.M_diag * V)                              # p = R M V
     alpha = alpha_r(model, R, v_bar)                            # (34)
     alpha_dot = alpha_r_rate(model, R, Omega, v_bar, a_bar)
     f_bar = apparent_force(model, gains, p, v_bar, a_bar, y_bar)  # (37)
@@ -241,7 +241,7 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
     else:
         Omega_d, Omega_d_dot, Omega_u, Omega_gamma = proposed_attitude(
             gains, R, Omega, f_bar, f_bar_dot, alpha, alpha_dot, u)
-        gamma_err = 1.0 - u @ (R.T @ (f_bar / max(np.sqrt(f_bar @ f_bar), 1e-9)))
+        gamma_err = 1.0 - dot3(u, mat_t_vec(R, f_bar / max(norm(f_bar), 1e-9)))
         u_next = _rotate_on_sphere(u, Omega_u, dt)              # (22)
     if gains.omega_max > 0.0:
         # A bound on the commanded rate, as PX4's and ArduPilot's rate limits: it keeps a hard
@@ -254,7 +254,7 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
     else:
         I_next, I_dot_next = I.copy(), I_dot.copy()
     diag = np.zeros(N_DIAG)
-    _diag_outer(diag, xi - xi_r_true, alpha, np.sqrt(f_bar @ f_bar), Omega_d, Omega_d_dot, T_cmd, I,
+    _diag_outer(diag, xi - xi_r_true, alpha, norm(f_bar), Omega_d, Omega_d_dot, T_cmd, I,
                 gamma_err, join_offset_norm)
     return T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag
 

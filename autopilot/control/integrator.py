@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from autopilot.geometry import norm
+from autopilot.geometry import dot3, norm
 
 
 @njit(cache=True)
@@ -31,7 +31,7 @@ def sat_rate(x, x_dot, limit):
     if n <= limit:
         return x_dot.copy()
     xhat = x / n
-    return (limit / n) * (x_dot - xhat * (xhat @ x_dot))
+    return (limit / n) * (x_dot - xhat * dot3(xhat, x_dot))
 
 
 @njit(cache=True)

@@ -34,6 +34,7 @@ import numpy as np
 from numba import njit
 
 from autopilot.control.layout import Layout
+from autopilot.geometry import norm
 
 
 CLIMB_MAX_DEG = 15.0
@@ -140,7 +141,7 @@ def blend_coefficients(W1, W2, W3, tau):
 @njit(cache=True)
 def join_offset(t, e0, c1, c2, c3, s0_dot, speed, ramp, tau, ramp_down=0.0):
     """e(t), ė, ë, e⃛ of the module docstring and whether the join is over at t."""
-    D = math.sqrt(e0 @ e0)
+    D = norm(e0)
     e_hat = e0 / D if D > 1e-9 else np.zeros(3)
     s, s_d, s_dd, s_ddd, T_end = closing_profile(t, D, speed, ramp, s0_dot if D > 1e-9 else 0.0, ramp_down)
     e = e_hat * (D - s)

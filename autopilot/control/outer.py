@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from autopilot.geometry import cross, norm
+from autopilot.geometry import col_dot, cross, dot3, mat_t_vec, mat_vec, norm
 
 _TINY = 1e-9
 
@@ -58,13 +58,13 @@ def sigma_slope(x, eps, forward=False):
 @njit(cache=True)
 def position_feedback(K_xi, y, eta):
     """K_ξ h(|ȳ|²) ȳ, the bounded position term of (15)/(36)."""
-    return K_xi * (h(y @ y, eta) * y)
+    return K_xi * (h(dot3(y, y), eta) * y)
 
 
 @njit(cache=True)
 def position_feedback_rate(K_xi, y, y_dot, eta):
-    s = y @ y
-    return K_xi * (h_prime(s, eta) * 2.0 * (y @ y_dot) * y + h(s, eta) * y_dot)
+    s = dot3(y, y)
+    return K_xi * (h_prime(s, eta) * 2.0 * dot3(y, y_dot) * y + h(s, eta) * y_dot)
 
 
 @njit(cache=True)
@@ -78,7 +78,7 @@ def momentum_rate(model, R, V, thrust):
     """ṗ = d/dt (R M V) from (4a) with Δ_F = 0: β_gb e3 + R (F_d(V) + T e1); free of Ω."""
     F = drag_force(model, V)
     F[0] += thrust
-    out = R @ F
+    out = mat_vec(R, F)
     out[2] += model.beta_gb
     return out
 
@@ -86,14 +86,14 @@ def momentum_rate(model, R, V, thrust):
 @njit(cache=True)
 def alpha_r(model, R, v_bar):
     """α_r = m12 e1ᵀ Rᵀ v̄_r (34)."""
-    return model.m12 * (R[:, 0] @ v_bar)
+    return model.m12 * col_dot(R, 0, v_bar)
 
 
 @njit(cache=True)
 def alpha_r_rate(model, R, Omega, v_bar, a_bar):
     """α̇_r = m12 e1ᵀ (Rᵀv̄_r × Ω + Rᵀ v̄̇_r), from Ṙᵀ = −Ω× Rᵀ."""
-    w = R.T @ v_bar
-    return model.m12 * (w[1] * Omega[2] - w[2] * Omega[1] + R[:, 0] @ a_bar)
+    w = mat_t_vec(R, v_bar)
+    return model.m12 * (w[1] * Omega[2] - w[2] * Omega[1] + col_dot(R, 0, a_bar))
 
 
 @njit(cache=True)
@@ -110,7 +110,7 @@ def apparent_force_rate(model, gains, p, p_dot, v_bar, a_bar, j_bar, y_bar, y_ba
     """ḟ̄_p, term by term from (35)/(37), with ṗ from the control model (4a)."""
     m2 = model.m2
     speed = max(norm(v_bar), _TINY)
-    speed_dot = (v_bar @ a_bar) / speed
+    speed_dot = dot3(v_bar, a_bar) / speed
     f_p_dot = -model.beta_dl * p_dot - model.beta_dq * (speed_dot * p + speed * p_dot) - m2 * j_bar
     return (f_p_dot + gains.k_p1 * (p_dot - m2 * a_bar)
             + position_feedback_rate(gains.K_xi, y_bar, y_bar_dot, gains.eta) / m2)
@@ -120,11 +120,11 @@ def apparent_force_rate(model, gains, p, p_dot, v_bar, a_bar, j_bar, y_bar, y_ba
 def thrust_command(model, gains, R, V, f_bar, alpha, alpha_dot, v_bar, y_bar):
     """T from T̃_p = −e1ᵀRᵀf̄_p (25), unwinding (37), (35) with correction C1, and T̄ of (5)."""
     m1, m2, m12 = model.m1, model.m2, model.m12
-    T_tilde_p = -(R[:, 0] @ f_bar)                                        # (25)
-    P_tilde_1 = m1 * (V[0] - R[:, 0] @ v_bar)                             # (31): P̃ = M Ṽ
+    T_tilde_p = -col_dot(R, 0, f_bar)                                     # (25)
+    P_tilde_1 = m1 * (V[0] - col_dot(R, 0, v_bar))                        # (31): P̃ = M Ṽ
     fb = position_feedback(gains.K_xi, y_bar, gains.eta)
     T_p = (T_tilde_p + gains.k_p1 * alpha - gains.k_p2 * P_tilde_1
-           + m12 / (m1 * m2) * (R[:, 0] @ fb))                            # (37)
+           + m12 / (m1 * m2) * col_dot(R, 0, fb))                         # (37)
     speed = norm(V)
     T_bar = T_p + alpha_dot + model.beta_dq * (speed - norm(v_bar)) * alpha   # (35), C1
     return (T_bar + (model.k_dl1 - m1 * model.beta_dl) * V[0]
@@ -150,22 +150,22 @@ def proposed_attitude(gains, R, Omega, f_bar, f_bar_dot, alpha, alpha_dot, u):
     nf = max(norm(f_bar), _TINY)
     gamma = f_bar / nf
     Omega_gamma = -cross(f_bar, f_bar_dot) / (nf * nf)                    # (23)
-    g = R.T @ gamma                                                       # Rᵀγ
+    g = mat_t_vec(R, gamma)                                               # Rᵀγ
     s = sigma(alpha, gains.epsilon, gains.sigma_forward)
     a = nf / s                                                            # |f̄_p| / σ(α_r)
     e1u = cross(e1, u)
-    denom = max(1.0 + u @ g, _TINY)
+    denom = max(1.0 + dot3(u, g), _TINY)
     w = cross(g, u) / denom
     lam, lam_dot = roll_term(R, Omega, gains.k_lambda)
     Omega_d = a * e1u - gains.k_u * w                                     # (27), first row
     Omega_d[0] += lam
-    RtOg = R.T @ Omega_gamma
-    Omega_u = a * e1u + (RtOg - u * (u @ RtOg)) + lam * (e1 - u * u[0])   # (27), second row
+    RtOg = mat_t_vec(R, Omega_gamma)
+    Omega_u = a * e1u + (RtOg - u * dot3(u, RtOg)) + lam * (e1 - u * u[0])   # (27), second row
     u_dot = cross(u, Omega_u)                                             # (22)
     # Ω̇_d: differentiate each factor of the first row of (27).
-    a_dot = (f_bar @ f_bar_dot) / nf / s - nf * sigma_slope(alpha, gains.epsilon, gains.sigma_forward) * alpha_dot / (s * s)
+    a_dot = dot3(f_bar, f_bar_dot) / nf / s - nf * sigma_slope(alpha, gains.epsilon, gains.sigma_forward) * alpha_dot / (s * s)
     g_dot = cross(g, Omega + RtOg)
-    w_dot = (cross(g_dot, u) + cross(g, u_dot)) / denom - w * ((u_dot @ g) + (u @ g_dot)) / denom
+    w_dot = (cross(g_dot, u) + cross(g, u_dot)) / denom - w * (dot3(u_dot, g) + dot3(u, g_dot)) / denom
     Omega_d_dot = a_dot * e1u + a * cross(e1, u_dot) - gains.k_u * w_dot
     Omega_d_dot[0] += lam_dot
     return Omega_d, Omega_d_dot, Omega_u, Omega_gamma
@@ -174,8 +174,8 @@ def proposed_attitude(gains, R, Omega, f_bar, f_bar_dot, alpha, alpha_dot, u):
 @njit(cache=True)
 def simple_attitude(gains, R, Omega, f_bar, f_bar_dot, alpha, alpha_dot):
     """Ω_d of the simple controller (21), with σ(α_r) and the roll term λ e1; Ω̇_d exact."""
-    gf = R.T @ f_bar
-    gf_dot = cross(gf, Omega) + R.T @ f_bar_dot
+    gf = mat_t_vec(R, f_bar)
+    gf_dot = cross(gf, Omega) + mat_t_vec(R, f_bar_dot)
     s = sigma(alpha, gains.epsilon, gains.sigma_forward)
     s_dot = sigma_slope(alpha, gains.epsilon, gains.sigma_forward) * alpha_dot
     lam, lam_dot = roll_term(R, Omega, gains.k_lambda)

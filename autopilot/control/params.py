@@ -166,17 +166,19 @@ _A = Layout.of(AttitudeGuard).indices()
 
 @njit(cache=True)
 def read_model(B):
-    """The ControlModel packed in the block B (PARAMS' "model" block or the baseline's)."""
+    """The ControlModel packed in the block B (PARAMS' "model" block or the baseline's). The
+    read_* give views of B, not copies: the law reads its parameters every tick and never
+    writes them."""
     return ControlModel(m=B[_M.m], m1=B[_M.m1], m2=B[_M.m2], k_dl1=B[_M.k_dl1], k_dl2=B[_M.k_dl2],
                         k_dq1=B[_M.k_dq1], k_dq2=B[_M.k_dq2], beta_gb=B[_M.beta_gb],
-                        J=B[_M.J].copy(), r_G=B[_M.r_G].copy(), g=B[_M.g], m12=B[_M.m12],
-                        beta_dl=B[_M.beta_dl], beta_dq=B[_M.beta_dq], M_diag=B[_M.M_diag].copy(),
-                        K_dl=B[_M.K_dl].copy(), K_dq=B[_M.K_dq].copy())
+                        J=B[_M.J], r_G=B[_M.r_G], g=B[_M.g], m12=B[_M.m12],
+                        beta_dl=B[_M.beta_dl], beta_dq=B[_M.beta_dq], M_diag=B[_M.M_diag],
+                        K_dl=B[_M.K_dl], K_dq=B[_M.K_dq])
 
 
 @njit(cache=True)
 def read_gains(B):
-    return OuterGains(k_p1=B[_G.k_p1], k_p2=B[_G.k_p2], K_xi=B[_G.K_xi].copy(), K_I=B[_G.K_I].copy(),
+    return OuterGains(k_p1=B[_G.k_p1], k_p2=B[_G.k_p2], K_xi=B[_G.K_xi], K_I=B[_G.K_I],
                       eta=B[_G.eta], k_u=B[_G.k_u], epsilon=B[_G.epsilon], k_lambda=B[_G.k_lambda],
                       sigma_forward=B[_G.sigma_forward] != 0.0, omega_max=B[_G.omega_max])
 
@@ -189,12 +191,12 @@ def read_integrator(B):
 
 @njit(cache=True)
 def read_inner(B):
-    return InnerGains(K1=B[_N.K1].copy(), K2=B[_N.K2].copy(), anti_windup=B[_N.anti_windup] != 0.0)
+    return InnerGains(K1=B[_N.K1], K2=B[_N.K2], anti_windup=B[_N.anti_windup] != 0.0)
 
 
 @njit(cache=True)
 def read_limits(B):
-    return Limits(thrust_max=B[_L.thrust_max], torque_max=B[_L.torque_max].copy())
+    return Limits(thrust_max=B[_L.thrust_max], torque_max=B[_L.torque_max])
 
 
 @njit(cache=True)

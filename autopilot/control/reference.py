@@ -13,6 +13,8 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from numba import njit
 
+from autopilot.geometry import mat_vec
+
 
 class ReferenceSample(NamedTuple):
     """ξ_r (m), v_r (m/s), v̇_r (m/s²), v̈_r (m/s³), all NED."""
@@ -71,8 +73,8 @@ def _circle(r, w, s, t0, origin, rot, t):
     """ξ_r, v_r, v̇_r, v̈_r of the circle: along-track r sin θ, cross-track s r (1 − cos θ)."""
     th = w * (t - t0)
     c, sn = math.cos(th), math.sin(th)
-    xi = origin + rot @ np.array([r * sn, s * r * (1.0 - c), 0.0])
-    v = rot @ np.array([r * w * c, s * r * w * sn, 0.0])
-    a = rot @ np.array([-r * w * w * sn, s * r * w * w * c, 0.0])
-    j = rot @ np.array([-r * w ** 3 * c, -s * r * w ** 3 * sn, 0.0])
+    xi = origin + mat_vec(rot, np.array([r * sn, s * r * (1.0 - c), 0.0]))
+    v = mat_vec(rot, np.array([r * w * c, s * r * w * sn, 0.0]))
+    a = mat_vec(rot, np.array([-r * w * w * sn, s * r * w * w * c, 0.0]))
+    j = mat_vec(rot, np.array([-r * w ** 3 * c, -s * r * w ** 3 * sn, 0.0]))
     return xi, v, a, j

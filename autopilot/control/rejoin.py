@@ -34,7 +34,7 @@ from numba import njit
 from autopilot.control.join import blend_coefficients, closing_profile, join_offset, ramp_shape
 from autopilot.control.layout import Layout
 from autopilot.control.turn import closing_speed, munk_turn_rate, plan_turn, predict_reference, turn_leg
-from autopilot.geometry import cross
+from autopilot.geometry import cross, dot3, mat_vec, norm
 
 NOT_STARTED, JOINING, DONE = 0.0, 1.0, 2.0
 """JOIN.phase."""
@@ -112,7 +112,7 @@ def final_ramp(join, model, limits, xi_r, v_r, a_r, e_hat, D, s0_dot, speed_c):
     which is when the closing leg is planned, 20–30 s before it ends."""
     if join.turn_rate <= 0.0 and join.final_turn_rate <= 0.0:
         return 0.0
-    vv_r = v_r @ v_r
+    vv_r = dot3(v_r, v_r)
     w = cross(v_r, a_r) / vv_r if vv_r > 1e-12 else np.zeros(3)
     T = join.ramp
     for _ in range(3):                                            # the ramp moves the ramp's start
@@ -124,15 +124,15 @@ def final_ramp(join, model, limits, xi_r, v_r, a_r, e_hat, D, s0_dot, speed_c):
             _, S, dS, _ = ramp_shape(x)
             v_ref = predict_reference(t_last + x * T, xi_r, v_r, a_r)[1]
             v = v_ref - speed_c * (1.0 - S) * e_hat
-            vv = v @ v
+            vv = dot3(v, v)
             if vv < 1e-12:
                 continue
             omega = final_turn_bound(join, model, limits, math.sqrt(vv))
             c_ref = cross(v, cross(w, v_ref))
             c_e = cross(v, e_hat)
-            spare = omega * vv - math.sqrt(c_ref @ c_ref)
+            spare = omega * vv - norm(c_ref)
             if spare > 1e-9:
-                T_need = max(T_need, speed_c * dS * math.sqrt(c_e @ c_e) / spare)
+                T_need = max(T_need, speed_c * dS * norm(c_e) / spare)
         T = max(T, T_need)
     return T
 
@@ -170,14 +170,14 @@ def _replan(Jn, join, model, limits, t, e, e_d, e_dd, e_ddd, xi_r, v_r, a_r):
     """The closing leg planned again from e, ė, ë, e⃛ now (so ξ_v stays C³) when the closing
     speed allowed along ê = e/|e| has moved by more than REPLAN_STEP and a stretch at the new
     speed is still ahead (not within the last ramps)."""
-    D = math.sqrt(e @ e)
+    D = norm(e)
     if D < 1e-6:
         return
     e_hat = e / D
     speed_c = closing_speed(v_r, e_hat, join.speed, join.speed_min, join.speed_max, join.climb_max)
     if abs(speed_c - Jn[_J.speed_c]) <= REPLAN_STEP:
         return
-    s0_dot = max(-(e_d @ e_hat), 0.0)
+    s0_dot = max(-dot3(e_d, e_hat), 0.0)
     ramp_down = final_ramp(join, model, limits, xi_r, v_r, a_r, e_hat, D, s0_dot, speed_c)
     if D <= 0.5 * join.ramp * (s0_dot + speed_c) + 0.5 * ramp_down * speed_c + speed_c * join.ramp:
         return
@@ -192,9 +192,9 @@ def on_track(xi, R, xi_r, v_r):
     direction at all for an offset of centimetres: a vehicle started on its track turned 86°
     off it and left it by 10 m.)"""
     e = xi - xi_r
-    if e @ e >= NEAR_DISTANCE * NEAR_DISTANCE:
+    if dot3(e, e) >= NEAR_DISTANCE * NEAR_DISTANCE:
         return False
-    u = math.sqrt(v_r @ v_r)
+    u = norm(v_r)
     along = R[0, 0] * v_r[0] + R[1, 0] * v_r[1] + R[2, 0] * v_r[2]
     return u > 1e-9 and along / u >= math.cos(NEAR_ANGLE)
 
@@ -206,15 +206,15 @@ def _engage(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r):
     Jn[_J.phase] = JOINING
     Jn[_J.elapsed] = 0.0
     if join.turn_rate <= 0.0:                                   # straight from the vehicle's state
-        w0 = R @ V + join.lead * R[:, 0] - v_r
+        w0 = mat_vec(R, V) + join.lead * R[:, 0] - v_r
         e0 = xi - xi_r
-        D = math.sqrt(e0 @ e0)
+        D = norm(e0)
         ramp_down = final_ramp(join, model, limits, xi_r, v_r, a_r, e0 / D, D, 0.0, join.speed) if D > 1e-9 else 0.0
         _start_close(Jn, 0.0, e0, w0, np.zeros(3), np.zeros(3), 0.0, join.speed, ramp_down)
     elif not on_track(xi, R, xi_r, v_r):
         _start_turn(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r)
     else:                                                       # from its own velocity, at least `lead`
-        w0 = R @ V + max(join.lead - V[0], 0.0) * R[:, 0] - v_r
+        w0 = mat_vec(R, V) + max(join.lead - V[0], 0.0) * R[:, 0] - v_r
         _start_close(Jn, 0.0, xi - xi_r, w0, np.zeros(3), np.zeros(3), 0.0, join.speed, 0.0)
 
 
@@ -231,13 +231,13 @@ def _advance(Jn, join, model, limits, xi_r, v_r, a_r, j_r, dt):
             Jn[_J.xi_v] = xi_v + v * dt + a * (0.5 * dt * dt) + j * (dt * dt * dt / 6.0)
             Jn[_J.elapsed] = t + dt
             e = xi_v - xi_r
-            return xi_v, v, a, j, math.sqrt(e @ e)
+            return xi_v, v, a, j, norm(e)
         e0 = xi_v - xi_r                                        # hand over at this tick
-        D = math.sqrt(e0 @ e0)
+        D = norm(e0)
         e_hat = e0 / D if D > 1e-9 else np.zeros(3)
         speed_c = closing_speed(v_r, e_hat, join.speed, join.speed_min, join.speed_max, join.climb_max)
         W1 = v - v_r
-        s0_dot = max(-(W1 @ e_hat), 0.0)
+        s0_dot = max(-dot3(W1, e_hat), 0.0)
         c1, c2, c3 = blend_coefficients(W1 + s0_dot * e_hat, a - a_r, j - j_r, join.tau)
         _start_close(Jn, t, e0, c1, c2, c3, s0_dot, speed_c,
                      final_ramp(join, model, limits, xi_r, v_r, a_r, e_hat, D, s0_dot, speed_c))
@@ -249,7 +249,7 @@ def _advance(Jn, join, model, limits, xi_r, v_r, a_r, j_r, dt):
     Jn[_J.elapsed] = t + dt
     if done:
         Jn[_J.phase] = DONE
-    return xi_r + e, v_r + e_d, a_r + e_dd, j_r + e_ddd, math.sqrt(e @ e)
+    return xi_r + e, v_r + e_d, a_r + e_dd, j_r + e_ddd, norm(e)
 
 
 @njit(cache=True)
@@ -267,7 +267,7 @@ def virtual_reference(join, model, limits, J, xi, R, V, xi_r, v_r, a_r, j_r, dt)
     xi_v, v_v, a_v, j_v, off = _advance(Jn, join, model, limits, xi_r, v_r, a_r, j_r, dt)
     if join.rejoin_distance > 0.0 and Jn[_J.phase] == JOINING and restart[_J.elapsed] >= REJOIN_MIN_TIME:
         d = xi - xi_v
-        if d @ d > join.rejoin_distance * join.rejoin_distance:
+        if dot3(d, d) > join.rejoin_distance * join.rejoin_distance:
             Jn = restart
             _engage(Jn, join, model, limits, xi, R, V, xi_r, v_r, a_r)
             Jn[_J.restarts] += 1.0

@@ -39,7 +39,7 @@ import numpy as np
 from numba import njit
 
 from autopilot.control.join import RAMP_PEAK_SLOPE, closing_profile, ramp_shape
-from autopilot.geometry import cross
+from autopilot.geometry import cross, dot3, norm
 
 PLAN_ITERATIONS = 4
 """Refinements of the planned course (each with the previous plan's duration)."""
@@ -170,11 +170,11 @@ def turn_leg(t, psi0, gamma0, d_psi, d_gamma, U0, U_t, U_c, omega_t, ramp_t, ram
 def predict_reference(t, xi_r, v_r, a_r):
     """ξ_r(t), v_r(t) predicted from one sample: a constant turn at constant speed, the turn
     rate ω = v_r × v̇_r / |v_r|² (exact for a circle or a straight line at constant speed)."""
-    vv = v_r @ v_r
+    vv = dot3(v_r, v_r)
     if vv < 1e-12:
         return xi_r + 0.5 * a_r * t * t, v_r + a_r * t
     w = cross(v_r, a_r) / vv
-    om = math.sqrt(w @ w)
+    om = norm(w)
     if om * t < 1e-9:
         return xi_r + v_r * t, v_r.copy()
     k_v = cross(w / om, v_r)
@@ -184,10 +184,12 @@ def predict_reference(t, xi_r, v_r, a_r):
 
 @njit(cache=True)
 def _closing_ok(v_r, e_hat, s, u_min, u_max, tan_climb):
-    v = v_r - s * e_hat
-    h = math.sqrt(v[0] * v[0] + v[1] * v[1])
-    vv = v @ v
-    return u_min * u_min - 1e-12 <= vv <= u_max * u_max + 1e-12 and abs(v[2]) <= tan_climb * h + 1e-12
+    """v = v_r − s ê within the speed and climb bounds; by components, as it runs up to
+    SPEED_STEPS times a tick on the closing leg (no temporary vector)."""
+    v0, v1, v2 = v_r[0] - s * e_hat[0], v_r[1] - s * e_hat[1], v_r[2] - s * e_hat[2]
+    h = math.sqrt(v0 * v0 + v1 * v1)
+    vv = v0 * v0 + v1 * v1 + v2 * v2
+    return u_min * u_min - 1e-12 <= vv <= u_max * u_max + 1e-12 and abs(v2) <= tan_climb * h + 1e-12
 
 
 @njit(cache=True)
@@ -199,7 +201,7 @@ def closing_speed(v_r, e_hat, speed, speed_min, speed_max, climb_max):
     limit. A reference slower, faster or steeper than that sets the bound itself; the offset
     always closes, at speed / SPEED_STEPS at least."""
     vh = math.sqrt(v_r[0] * v_r[0] + v_r[1] * v_r[1])
-    speed_r = math.sqrt(v_r @ v_r)
+    speed_r = norm(v_r)
     u_min = min(speed_min, speed_r)
     u_max = max(speed_max, speed_r)
     tan_climb = math.tan(climb_max)
@@ -243,11 +245,11 @@ def plan_turn(join, model, limits, xi, R, V, xi_r, v_r, a_r):
     for it in range(PLAN_ITERATIONS):
         ref, ref_v = predict_reference(t_h, xi_r, v_r, a_r)
         e = end - ref
-        D = math.sqrt(e @ e)
+        D = norm(e)
         e_hat = e / D if D > 1e-9 else np.zeros(3)
         s = closing_speed(ref_v, e_hat, join.speed, join.speed_min, join.speed_max, join.climb_max)
         v_c = ref_v - s * e_hat
-        U_c = max(math.sqrt(v_c @ v_c), join.speed_min)
+        U_c = max(norm(v_c), join.speed_min)
         ramp_b = speed_ramp_time(U_t, U_c, model, limits.thrust_max, join.turn_ramp)
         psi_c, gamma_c = heading_and_climb(v_c, join.climb_max)
         turn = wrap_angle(psi_c - psi0)
