@@ -178,6 +178,10 @@ def _replan(Jn, join, model, limits, t, e, e_d, e_dd, e_ddd, xi_r, v_r, a_r):
     if abs(speed_c - Jn[_J.speed_c]) <= REPLAN_STEP:
         return
     s0_dot = max(-dot3(e_d, e_hat), 0.0)
+    # final_ramp ≥ ramp: within the last ramps even at the shortest one is the test below's
+    # answer, without final_ramp's 3 × 15 samples (it was every tick near the leg's end)
+    if D <= 0.5 * join.ramp * (s0_dot + speed_c) + 0.5 * join.ramp * speed_c + speed_c * join.ramp:
+        return
     ramp_down = final_ramp(join, model, limits, xi_r, v_r, a_r, e_hat, D, s0_dot, speed_c)
     if D <= 0.5 * join.ramp * (s0_dot + speed_c) + 0.5 * ramp_down * speed_c + speed_c * join.ramp:
         return
