@@ -20,7 +20,7 @@ E2 = np.array([0.0, 1.0, 0.0])
 E3 = np.array([0.0, 0.0, 1.0])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cross(a, b):
     """a × b for 3-vectors (np.cross is slow on tiny arrays outside numba)."""
     return np.array([
@@ -30,7 +30,7 @@ def cross(a, b):
     ])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def skew(a):
     """The matrix a× with a× b = a × b."""
     return np.array([
@@ -40,7 +40,7 @@ def skew(a):
     ])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def norm(a):
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
@@ -50,13 +50,13 @@ def norm(a):
 # control law's operands (3-vectors, 3×3 rotations, the fins' 3×4 effectiveness). The sums run
 # left to right, so the results differ from BLAS's in their last bits only (docs/BENCHMARKS.md).
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def dot3(a, b):
     """aᵀb of two 3-vectors, without the BLAS call of `a @ b`."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def dot(a, b):
     """aᵀb of two vectors of any (small) length, without the BLAS call of `a @ b`."""
     acc = 0.0
@@ -65,14 +65,14 @@ def dot(a, b):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def col_dot(M, j, v):
     """M[:, j]ᵀ v of a 3-row matrix (e1ᵀRᵀv: the body-x part of a NED vector), without a copy
     of the strided column or a BLAS call."""
     return M[0, j] * v[0] + M[1, j] * v[1] + M[2, j] * v[2]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mat_vec(M, v):
     """M v (a new vector) of a small matrix, R v for a rotation, without the BLAS call of `M @ v`."""
     out = np.empty(M.shape[0])
@@ -84,7 +84,7 @@ def mat_vec(M, v):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mat_t_vec(M, v):
     """Mᵀ v (a new vector) of a small matrix, Rᵀv (NED to body) for a rotation, without
     `M.T @ v`'s BLAS call."""
@@ -97,7 +97,7 @@ def mat_t_vec(M, v):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mat_mul(A, B):
     """A B (a new matrix) of small matrices (either may be a transposed view), without the BLAS
     call of `A @ B`."""
@@ -111,7 +111,7 @@ def mat_mul(A, B):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def quat_to_rot(q):
     """R (body → NED) of the unit quaternion q = (w, x, y, z)."""
     w, x, y, z = q[0], q[1], q[2], q[3]

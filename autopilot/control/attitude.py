@@ -33,14 +33,14 @@ COS_PITCH_MIN = 0.05
 """cos θ floor in tan θ and its rate (|θ| ≤ 87°): the Euler roll is meaningless beyond."""
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def roll_pitch(R):
     """Euler roll φ, pitch θ (ZYX, as the display and the campaigns' roll criterion) from R."""
     g3 = R[2, :]                                              # Rᵀe3 = (−sθ, sφ cθ, cφ cθ)
     return math.atan2(g3[1], g3[2]), math.asin(min(max(-g3[0], -1.0), 1.0))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _excess(rate, x, x_max, k):
     """How far `rate` (ẋ) lies outside the barrier's bounds [−k (x_max + x), k (x_max − x)]
     (0 inside them)."""
@@ -52,7 +52,7 @@ def _excess(rate, x, x_max, k):
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def attitude_guard(guard, R, Omega, Omega_d, Omega_d_dot):
     """Ω_d and Ω̇_d bounded by the module docstring's barriers (unchanged with both limits 0)."""
     out = Omega_d.copy()

@@ -138,14 +138,14 @@ class Diagnostics:
 
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _unpack_state(S):
     """Views of the blocks of a packed ControllerState: I, İ, u, I_Ω̃, f_filt, primed, join."""
     return (S[_S.I], S[_S.I_dot], S[_S.u], S[_S.I_Omega], S[_S.f_filt], S[_S.f_primed] != 0.0,
             S[_S.join])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _pack_state(I, I_dot, u, I_Omega, f_filt, f_primed, J):
     """A packed ControllerState from its blocks (the inverse of _unpack_state)."""
     S = np.empty(STATE_SIZE)
@@ -159,7 +159,7 @@ def _pack_state(I, I_dot, u, I_Omega, f_filt, f_primed, J):
     return S
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _diag_outer(diag, xi_tilde, alpha, f_bar_norm, Omega_d, Omega_d_dot, T_cmd, I, gamma_err,
                 join_offset_norm):
     """Write the outer loop's fields of DIAG."""
@@ -174,14 +174,14 @@ def _diag_outer(diag, xi_tilde, alpha, f_bar_norm, Omega_d, Omega_d_dot, T_cmd, 
     diag[_D.join_offset] = join_offset_norm
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _diag_inner(diag, Omega_tilde, Gamma_cmd):
     """Write the inner loop's fields of DIAG."""
     diag[_D.Omega_tilde] = Omega_tilde
     diag[_D.Gamma_cmd] = Gamma_cmd
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rotate_on_sphere(u, Omega_u, dt):
     """u(t+dt) for u̇ = u × Ω_u with Ω_u held: a rotation by −Ω_u dt (Rodrigues), so u stays on S²."""
     w = -Omega_u
@@ -277,7 +277,7 @@ def pack_params(p: ControllerParams) -> np.ndarray:
     return PARAMS.pack(p)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _unpack(P):
     """The NamedTuples of a packed ControllerParams, and its law and integral flags."""
     return (read_model(P[_P.model]), read_gains(P[_P.gains]), read_integrator(P[_P.integrator]),

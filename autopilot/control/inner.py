@@ -14,7 +14,7 @@ from numba import njit
 from autopilot.geometry import cross
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def inner_torque(model, gains, R, V, Omega, Omega_d, Omega_d_dot, I_Omega):
     """Γ of (14) before saturation, and Ω̃ = Ω − Ω_d."""
     Omega_tilde = Omega - Omega_d
@@ -25,7 +25,7 @@ def inner_torque(model, gains, R, V, Omega, Omega_d, Omega_d_dot, I_Omega):
     return Gamma, Omega_tilde
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def inner_integrator_step(I_Omega, Omega_tilde, flags, dt, anti_windup):
     """I_Ω̃ += Ω̃ dt, except on an axis whose torque saturated this tick in the direction the
     integral would push it further (flags[1:] from the saturation stage), as PX4's rate

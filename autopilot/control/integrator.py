@@ -15,7 +15,7 @@ from numba import njit
 from autopilot.geometry import dot3, norm
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sat(x, limit):
     """sat_limit(x) = x min(1, limit/|x|): saturation of the vector norm."""
     n = norm(x)
@@ -24,7 +24,7 @@ def sat(x, limit):
     return x * (limit / n)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sat_rate(x, x_dot, limit):
     """d/dt sat_limit(x) for a given ẋ (the projection of ẋ tangent to the sphere when saturated)."""
     n = norm(x)
@@ -34,14 +34,14 @@ def sat_rate(x, x_dot, limit):
     return (limit / n) * (x_dot - xhat * dot3(xhat, x_dot))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def integrator_accel(I, I_dot, xi_tilde, p):
     """Ï of (29)."""
     inner = p.k_pI * (-I + sat(I + xi_tilde, p.delta_I))
     return -2.0 * p.k_vI * I_dot + sat(inner, 0.5 * p.I_ddot_max)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def integrator_jerk(I, I_dot, I_ddot, xi_tilde, xi_tilde_dot, p):
     """I⃛ = d/dt of (29), with ξ̃̇ = v − v_r."""
     s = I + xi_tilde
@@ -50,7 +50,7 @@ def integrator_jerk(I, I_dot, I_ddot, xi_tilde, xi_tilde_dot, p):
     return -2.0 * p.k_vI * I_ddot + sat_rate(inner, inner_dot, 0.5 * p.I_ddot_max)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def integrator_step(I, I_dot, I_ddot, dt):
     """One semi-implicit Euler step of (29) over a control period with ξ̃ held."""
     I_dot_new = I_dot + dt * I_ddot

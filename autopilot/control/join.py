@@ -64,7 +64,7 @@ class JoinParams(NamedTuple):
 _P = Layout.of(JoinParams).indices()
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read_join(B):
     """The JoinParams packed in the block B (PARAMS' "join" block)."""
     return JoinParams(enabled=B[_P.enabled] != 0.0, speed=B[_P.speed], ramp=B[_P.ramp], tau=B[_P.tau],

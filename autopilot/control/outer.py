@@ -20,18 +20,18 @@ from autopilot.geometry import col_dot, cross, dot3, mat_t_vec, mat_vec, norm
 _TINY = 1e-9
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def h(s, eta):
     """h(s) = 1/√(1 + s/η²) of (39): h(|y|²)|y| < η."""
     return 1.0 / math.sqrt(1.0 + s / (eta * eta))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def h_prime(s, eta):
     return -0.5 / (eta * eta) * (1.0 + s / (eta * eta)) ** -1.5
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sigma(x, eps, forward=False):
     """σ of (28): keeps |α_r| ≥ ε in the divisions of (27).
 
@@ -48,32 +48,32 @@ def sigma(x, eps, forward=False):
     return -eps
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sigma_slope(x, eps, forward=False):
     if forward:
         return 1.0 if x < -eps else 0.0
     return 1.0 if abs(x) > eps else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def position_feedback(K_xi, y, eta):
     """K_ξ h(|ȳ|²) ȳ, the bounded position term of (15)/(36)."""
     return K_xi * (h(dot3(y, y), eta) * y)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def position_feedback_rate(K_xi, y, y_dot, eta):
     s = dot3(y, y)
     return K_xi * (h_prime(s, eta) * 2.0 * dot3(y, y_dot) * y + h(s, eta) * y_dot)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def drag_force(model, V):
     """F_d(V) = −K̂_dl V − |V| K̂_dq V (control model, diagonal, axisymmetric)."""
     return -model.K_dl * V - norm(V) * model.K_dq * V
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def momentum_rate(model, R, V, thrust):
     """ṗ = d/dt (R M V) from (4a) with Δ_F = 0: β_gb e3 + R (F_d(V) + T e1); free of Ω."""
     F = drag_force(model, V)
@@ -83,20 +83,20 @@ def momentum_rate(model, R, V, thrust):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def alpha_r(model, R, v_bar):
     """α_r = m12 e1ᵀ Rᵀ v̄_r (34)."""
     return model.m12 * col_dot(R, 0, v_bar)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def alpha_r_rate(model, R, Omega, v_bar, a_bar):
     """α̇_r = m12 e1ᵀ (Rᵀv̄_r × Ω + Rᵀ v̄̇_r), from Ṙᵀ = −Ω× Rᵀ."""
     w = mat_t_vec(R, v_bar)
     return model.m12 * (w[1] * Omega[2] - w[2] * Omega[1] + col_dot(R, 0, a_bar))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def apparent_force(model, gains, p, v_bar, a_bar, y_bar):
     """f̄_p of (37) built on f_p of (35) (inertial frame)."""
     m2 = model.m2
@@ -105,7 +105,7 @@ def apparent_force(model, gains, p, v_bar, a_bar, y_bar):
     return f_p + gains.k_p1 * (p - m2 * v_bar) + position_feedback(gains.K_xi, y_bar, gains.eta) / m2  # (37)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def apparent_force_rate(model, gains, p, p_dot, v_bar, a_bar, j_bar, y_bar, y_bar_dot):
     """ḟ̄_p, term by term from (35)/(37), with ṗ from the control model (4a)."""
     m2 = model.m2
@@ -116,7 +116,7 @@ def apparent_force_rate(model, gains, p, p_dot, v_bar, a_bar, j_bar, y_bar, y_ba
             + position_feedback_rate(gains.K_xi, y_bar, y_bar_dot, gains.eta) / m2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def thrust_command(model, gains, R, V, f_bar, alpha, alpha_dot, v_bar, y_bar):
     """T from T̃_p = −e1ᵀRᵀf̄_p (25), unwinding (37), (35) with correction C1, and T̄ of (5)."""
     m1, m2, m12 = model.m1, model.m2, model.m12
@@ -131,7 +131,7 @@ def thrust_command(model, gains, R, V, f_bar, alpha, alpha_dot, v_bar, y_bar):
             + (model.k_dq1 - m1 * model.beta_dq) * speed * V[0])          # (5)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def roll_term(R, Omega, k_lambda):
     """λ = k_λ e1ᵀ(e3 × Rᵀe3) (39) and λ̇ (with d/dt Rᵀe3 = Rᵀe3 × Ω)."""
     g3 = R[2, :]
@@ -140,7 +140,7 @@ def roll_term(R, Omega, k_lambda):
     return lam, lam_dot
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def proposed_attitude(gains, R, Omega, f_bar, f_bar_dot, alpha, alpha_dot, u):
     """Ω_d, Ω̇_d and Ω_u of (27) with Ω_γ of (23); Ω̇_d is exact given ḟ̄_p and α̇_r.
 
@@ -171,7 +171,7 @@ def proposed_attitude(gains, R, Omega, f_bar, f_bar_dot, alpha, alpha_dot, u):
     return Omega_d, Omega_d_dot, Omega_u, Omega_gamma
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def simple_attitude(gains, R, Omega, f_bar, f_bar_dot, alpha, alpha_dot):
     """Ω_d of the simple controller (21), with σ(α_r) and the roll term λ e1; Ω̇_d exact."""
     gf = mat_t_vec(R, f_bar)

@@ -164,7 +164,7 @@ _D = Layout.of(DerivativeOptions).indices()
 _A = Layout.of(AttitudeGuard).indices()
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read_model(B):
     """The ControlModel packed in the block B (PARAMS' "model" block or the baseline's). The
     read_* give views of B, not copies: the law reads its parameters every tick and never
@@ -176,35 +176,35 @@ def read_model(B):
                         K_dl=B[_M.K_dl], K_dq=B[_M.K_dq])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read_gains(B):
     return OuterGains(k_p1=B[_G.k_p1], k_p2=B[_G.k_p2], K_xi=B[_G.K_xi], K_I=B[_G.K_I],
                       eta=B[_G.eta], k_u=B[_G.k_u], epsilon=B[_G.epsilon], k_lambda=B[_G.k_lambda],
                       sigma_forward=B[_G.sigma_forward] != 0.0, omega_max=B[_G.omega_max])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read_integrator(B):
     return IntegratorParams(I_ddot_max=B[_I.I_ddot_max], delta_I=B[_I.delta_I], k_pI=B[_I.k_pI],
                             k_vI=B[_I.k_vI])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read_inner(B):
     return InnerGains(K1=B[_N.K1], K2=B[_N.K2], anti_windup=B[_N.anti_windup] != 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read_limits(B):
     return Limits(thrust_max=B[_L.thrust_max], torque_max=B[_L.torque_max])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read_derivatives(B):
     return DerivativeOptions(f_p_dot=int(B[_D.f_p_dot]), tau=B[_D.tau])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read_attitude(B):
     return AttitudeGuard(roll_max=B[_A.roll_max], pitch_max=B[_A.pitch_max], k_roll=B[_A.k_roll],
                          k_pitch=B[_A.k_pitch])

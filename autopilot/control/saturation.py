@@ -15,7 +15,7 @@ from numba import njit
 from autopilot.control.allocation import N_ACTUATORS, allocate
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def clip_axis(value, limit):
     """(clipped value, flag) of one axis."""
     if value > limit:
@@ -25,7 +25,7 @@ def clip_axis(value, limit):
     return value, 0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def saturate(thrust, torque, limits):
     """|T| ≤ T_max, |Γ_i| ≤ Γ_max,i (Section IV). Returns (T, Γ, flags)."""
     flags = np.zeros(4, dtype=np.int8)
