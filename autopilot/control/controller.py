@@ -194,7 +194,7 @@ def _rotate_on_sphere(u, Omega_u, dt):
     return out / norm(out)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, join, guard,
            I, I_dot, u, f_filt, f_init, J, xi, R, V, Omega, xi_r_true, v_r, a_r, j_r, dt):
     """Outer loop and its state updates: (T, Ω_d, Ω̇_d) and the next I_ξ̃, İ_ξ̃, u, f_filt, join."""
@@ -259,7 +259,7 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
     return T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _inner(model, inner, limits, A, I_Omega, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
     """Inner loop (14), saturation (and allocation, with an actuator model A) and the
     anti-windup update of I_Ω̃; fills diag's inner fields."""

@@ -256,7 +256,7 @@ def _advance(Jn, join, model, limits, xi_r, v_r, a_r, j_r, dt):
     return xi_r + e, v_r + e_d, a_r + e_dd, j_r + e_ddd, norm(e)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def virtual_reference(join, model, limits, J, xi, R, V, xi_r, v_r, a_r, j_r, dt):
     """ξ_v, v_v, a_v, j_v for this tick, the next JOIN block and |ξ_v − ξ_r|. A vehicle that
     has fallen more than `rejoin_distance` behind ξ_v (a turn it could not follow: a strong
