@@ -107,7 +107,7 @@ def pack_baseline(p: BaselineParams) -> np.ndarray:
     return BASELINE_PARAMS.pack(p)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def read_baseline_gains(B):
     """The BaselineGains packed in the block B."""
     return BaselineGains(
@@ -120,25 +120,25 @@ def read_baseline_gains(B):
         drift_max=B[_G.drift_max], munk_feedforward=B[_G.munk_feedforward] != 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _unpack_baseline(P):
     return read_model(P[_P.model]), read_baseline_gains(P[_P.gains]), read_limits(P[_P.limits])
 
 
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _wrap(a):
     """Angle in (−π, π]."""
     return math.atan2(math.sin(a), math.cos(a))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _clamp(x, lo, hi):
     return lo if x < lo else (hi if x > hi else x)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _integrate_protected(I, e, flag, dt, limit, zone):
     """I + e dt, unless the actuator is clipped (flag ≠ 0) in the direction e pushes, or e is
     outside the integration zone; then clamped to ±limit."""

@@ -68,7 +68,7 @@ class CircleReference:
                                         self.origin, self._rot, t))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _circle(r, w, s, t0, origin, rot, t):
     """ξ_r, v_r, v̇_r, v̈_r of the circle: along-track r sin θ, cross-track s r (1 − cos θ)."""
     th = w * (t - t0)

@@ -153,7 +153,7 @@ def pack_current(current: Current) -> np.ndarray | None:
     return CURRENT.pack(values)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def current_at(C, t):
     """v_f (m/s, NED) at time t of a packed current: Current/StepCurrent/SlowCurrent.velocity_at."""
     kind = C[_V.kind]
@@ -166,7 +166,7 @@ def current_at(C, t):
     return C[_V.velocity].copy()
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _vehicle_input(T, Gamma, thrust_max, torque_max, lim):
     """The input the simulated vehicle applies: the ActuatorFrame's normalisation by the
     controller's limits (ControlCore._frame), denormalised by the vehicle's full scale and
@@ -217,7 +217,7 @@ def _finned_input(act, M, F):
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _finite(a):
     """Every value a number (np.all(np.isfinite(a)) without the temporary)."""
     for v in a:
