@@ -6,6 +6,9 @@ yaw, pitch, roll) are for display and logs only; control math uses R.
 
 The functions take and return float64 numpy arrays and are compiled with numba, so the
 simulator's right-hand side and the control step can call them without Python overhead.
+The small ones are inlined into their callers (`inline="always"`, numba's IR inlining): the
+same operations, without a call boundary where numba counts a reference to each array
+argument (docs/BENCHMARKS.md, "Campaigns").
 """
 
 from __future__ import annotations
