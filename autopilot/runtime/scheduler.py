@@ -118,12 +118,14 @@ class _Loop:
     def next_deadline(self) -> float:
         return self.deadline(self.k)
 
-    def tick(self, t_start: float, clock: Clock, eps: float = 0.0) -> None:
-        """Run the tick due at `t_start`, skipping to the latest deadline already passed."""
+    def tick(self, t_start: float, clock: Clock, eps: float = 0.0, due_at: float | None = None) -> None:
+        """Run the tick due at `t_start`, skipping to the latest deadline already passed at
+        `due_at` (default `t_start`): the time the scheduler woke and decided which loops were
+        due, so a later loop never serves an instant an earlier one has not served yet."""
         if self.period is None:
             deadline = t_start
         else:
-            latest = math.floor((t_start - self.start + eps) / self.period)
+            latest = math.floor(((t_start if due_at is None else due_at) - self.start + eps) / self.period)
             if latest > self.k:
                 self.missed += latest - self.k
                 self.k = latest
@@ -241,10 +243,10 @@ class RealTimeScheduler(_Scheduler):
         try:
             while not self._stopped.is_set():
                 await self.sleep_until(min(loop.next_deadline() for loop in self._loops))
-                for loop in self._loops:
-                    now = self.clock.now()
-                    if loop.next_deadline() <= now:
-                        loop.tick(now, self.clock)
+                woke = self.clock.now()
+                for loop in self._loops:     # in the order added: at a shared instant the outer first
+                    if loop.next_deadline() <= woke:
+                        loop.tick(self.clock.now(), self.clock, due_at=woke)
         finally:
             self.timer.close()
 

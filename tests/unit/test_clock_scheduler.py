@@ -130,6 +130,53 @@ def test_realtime_two_rates_share_one_event_loop_in_phase_and_in_order():
         assert pos[("outer", k)] < pos[("inner", 4 * k)], f"inner ran before outer at outer tick {k}"
 
 
+class SlowReadClock:
+    """A clock each reading of which takes `cost` s, and a timer that wakes exactly on time:
+    a late, loaded loop, deterministic."""
+
+    def __init__(self, cost: float):
+        self.t, self.cost = 0.0, cost
+
+    def now(self) -> float:
+        self.t += self.cost
+        return self.t
+
+    async def sleep_until(self, t: float) -> None:
+        self.t = max(self.t, t)
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("cost", [0.4e-3, 0.9e-3, 1.3e-3, 2.1e-3])
+def test_late_loops_still_serve_a_shared_instant_outer_first(cost):
+    """The loops due are decided at one reading of the clock: when time passes between the two
+    loops' ticks, the inner loop must not serve an instant the outer has not served yet (it
+    would run on the previous Ω_d; a 0.3 s run at load 3 did this once)."""
+    clock = SlowReadClock(cost)
+    sched = RealTimeScheduler(clock, spin=0.0, timer=clock)
+    log: list[tuple[str, float]] = []
+
+    def outer(t: Tick) -> None:
+        log.append(("outer", t.deadline))
+
+    def inner(t: Tick) -> None:
+        log.append(("inner", t.deadline))
+        if len(log) > 400:
+            sched.stop()
+
+    sched.add("outer", 1 / 100, outer)
+    sched.add("inner", 1 / 400, inner)
+    asyncio.run(sched.run(0.0))
+    served_outer = {round(d, 9) for name, d in log if name == "outer"}
+    assert len(served_outer) > 20
+    for i, (name, d) in enumerate(log):
+        key = round(d, 9)
+        if name == "inner" and any(abs(key - o) < 1e-9 for o in served_outer):
+            first_outer = next(j for j, (n, dd) in enumerate(log) if n == "outer" and round(dd, 9) == key)
+            assert first_outer < i, f"inner served {d:.4f} s before the outer did (reading cost {cost * 1e3} ms)"
+
+
 def test_realtime_scheduler_rejects_a_loop_without_period_and_duplicate_names():
     sched = RealTimeScheduler()
     with pytest.raises(ValueError, match="needs a period"):
