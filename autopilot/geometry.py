@@ -89,15 +89,9 @@ def mat_vec(M, v):
 
 @njit(cache=True, inline="always")
 def mat_t_vec(M, v):
-    """Mᵀ v (a new vector) of a small matrix, Rᵀv (NED to body) for a rotation, without
-    `M.T @ v`'s BLAS call."""
-    out = np.empty(M.shape[1])
-    for j in range(M.shape[1]):
-        acc = 0.0
-        for k in range(M.shape[0]):
-            acc += M[k, j] * v[k]
-        out[j] = acc
-    return out
+    """Mᵀ v (a new vector) of a small matrix, Rᵀv (NED to body) for a rotation: mat_vec of the
+    transposed view, the same sums in the same order, without `M.T @ v`'s BLAS call."""
+    return mat_vec(M.T, v)
 
 
 @njit(cache=True, inline="always")
