@@ -78,15 +78,27 @@ def test_a_slow_vehicle_gets_the_spinner_after_the_quiet_wait_and_is_still_found
 
 
 def test_a_timeout_names_the_whole_wait_and_counts_it_from_the_start(client_port, monkeypatch):
-    """1.5 s in all, not the quiet second plus 1.5 s more (2.5 s): the bound leaves 0.8 s of slack."""
-    monkeypatch.setattr(client_module, "QUIET_WAIT", 1.0)
+    """After the quiet wait, the spinner's wait is the whole timeout counted from when the wait
+    began (not QUIET_WAIT plus the timeout again), and its error names the whole timeout."""
+    monkeypatch.setattr(client_module, "QUIET_WAIT", 0.2)
     client, _ = client_port
+    calls = []
+    wait_for = GcsClient.wait_for
+
+    def recorded(self, types, timeout, what, condition=None, hint="", since=None):
+        calls.append((timeout, since, time.monotonic()))
+        return wait_for(self, types, timeout, what, condition, hint, since)
+
+    monkeypatch.setattr(GcsClient, "wait_for", recorded)
     spinner = Spinner()
-    t0 = time.monotonic()
-    with pytest.raises(GcsTimeout, match=r"no HEARTBEAT from system 1 within 1\.5 s .*is the autopilot running"):
-        client.wait_heartbeat(1.5, while_slow=spinner)
+    before = time.monotonic()
+    with pytest.raises(GcsTimeout, match=r"no HEARTBEAT from system 1 within 0\.5 s .*is the autopilot running"):
+        client.wait_heartbeat(0.5, while_slow=spinner)
     assert spinner.made == 1
-    assert 1.5 <= time.monotonic() - t0 < 2.3
+    (quiet, quiet_since, first_call), (whole, whole_since, _) = calls
+    assert (quiet, quiet_since) == (0.2, None), "the quiet wait is QUIET_WAIT from now"
+    assert whole == 0.5 and before <= whole_since <= first_call, \
+        f"the spinner's wait must be the whole 0.5 s from the start ({before}), not from {whole_since}"
 
 
 def test_a_wait_shorter_than_the_quiet_wait_never_makes_a_spinner(client_port):
