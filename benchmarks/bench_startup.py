@@ -57,6 +57,8 @@ def main(argv=None) -> int:
     runs = [(name, cmd, None) for name, cmd in ROWS.items()]
     if args.before:
         before = os.path.abspath(args.before)
+        if not os.path.isfile(os.path.join(before, "auv_tools", "cli.py")):
+            ap.error(f"--before {args.before}: not a checkout of this project (no auv_tools/cli.py)")
         runs += [(f"before: {name}", cmd, before) for name, cmd in ROWS.items() if name.startswith("auv")]
     for name, cmd, cwd in runs:              # warm the page cache and the bytecode
         once(cmd, cwd, REFUSED.get(name.removeprefix("before: "), 0))
