@@ -26,8 +26,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
+
+from autopilot.vec3 import row3, vec3
 
 COS_PITCH_MIN = 0.05
 """cos θ floor in tan θ and its rate (|θ| ≤ 87°): the Euler roll is meaningless beyond."""
@@ -36,7 +37,7 @@ COS_PITCH_MIN = 0.05
 @njit(cache=True, inline="always")
 def roll_pitch(R):
     """Euler roll φ, pitch θ (ZYX, as the display and the campaigns' roll criterion) from R."""
-    g3 = R[2, :]                                              # Rᵀe3 = (−sθ, sφ cθ, cφ cθ)
+    g3 = row3(R, 2)                                           # Rᵀe3 = (−sθ, sφ cθ, cφ cθ)
     return math.atan2(g3[1], g3[2]), math.asin(min(max(-g3[0], -1.0), 1.0))
 
 
@@ -55,10 +56,10 @@ def _excess(rate, x, x_max, k):
 @njit(cache=True, inline="always")
 def attitude_guard(guard, R, Omega, Omega_d, Omega_d_dot):
     """Ω_d and Ω̇_d bounded by the module docstring's barriers (unchanged with both limits 0)."""
-    out = Omega_d.copy()
-    out_dot = Omega_d_dot.copy()
+    o0, o1, o2 = Omega_d[0], Omega_d[1], Omega_d[2]
+    d0, d1, d2 = Omega_d_dot[0], Omega_d_dot[1], Omega_d_dot[2]
     if guard.roll_max <= 0.0 and guard.pitch_max <= 0.0:
-        return out, out_dot
+        return vec3(o0, o1, o2), vec3(d0, d1, d2)
     phi, theta = roll_pitch(R)
     cp, sp = math.cos(phi), math.sin(phi)
     ct = max(math.cos(theta), COS_PITCH_MIN)
@@ -67,22 +68,22 @@ def attitude_guard(guard, R, Omega, Omega_d, Omega_d_dot):
     phi_dot = p + tt * (q * sp + r * cp)                      # measured Euler rates
     theta_dot = q * cp - r * sp
     if guard.pitch_max > 0.0:
-        rate = cp * out[1] - sp * out[2]
-        rate_dot = -sp * phi_dot * out[1] + cp * out_dot[1] - cp * phi_dot * out[2] - sp * out_dot[2]
+        rate = cp * o1 - sp * o2
+        rate_dot = -sp * phi_dot * o1 + cp * d1 - cp * phi_dot * o2 - sp * d2
         x = _excess(rate, theta, guard.pitch_max, guard.k_pitch)
         if x != 0.0:
             x_dot = rate_dot + guard.k_pitch * theta_dot      # d/dt of either bound is −k θ̇
-            out[1] -= x * cp
-            out[2] += x * sp
-            out_dot[1] -= x_dot * cp - x * sp * phi_dot
-            out_dot[2] += x_dot * sp + x * cp * phi_dot
+            o1 -= x * cp
+            o2 += x * sp
+            d1 -= x_dot * cp - x * sp * phi_dot
+            d2 += x_dot * sp + x * cp * phi_dot
     if guard.roll_max > 0.0:
-        yz = out[1] * sp + out[2] * cp
-        yz_dot = out_dot[1] * sp + out[1] * cp * phi_dot + out_dot[2] * cp - out[2] * sp * phi_dot
-        rate = out[0] + tt * yz
-        rate_dot = out_dot[0] + theta_dot / (ct * ct) * yz + tt * yz_dot
+        yz = o1 * sp + o2 * cp
+        yz_dot = d1 * sp + o1 * cp * phi_dot + d2 * cp - o2 * sp * phi_dot
+        rate = o0 + tt * yz
+        rate_dot = d0 + theta_dot / (ct * ct) * yz + tt * yz_dot
         y = _excess(rate, phi, guard.roll_max, guard.k_roll)
         if y != 0.0:
-            out[0] -= y
-            out_dot[0] -= rate_dot + guard.k_roll * phi_dot
-    return out, out_dot
+            o0 -= y
+            d0 -= rate_dot + guard.k_roll * phi_dot
+    return vec3(o0, o1, o2), vec3(d0, d1, d2)

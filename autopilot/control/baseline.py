@@ -39,8 +39,9 @@ from autopilot.control.layout import Layout
 from autopilot.control.params import ControlModel, Limits, check_model, read_limits, read_model
 from autopilot.control.reference import ReferenceSample
 from autopilot.control.allocation import NONE as NO_ALLOCATION
-from autopilot.control.saturation import saturation_stage
+from autopilot.control.saturation import flags_array, saturation_stage
 from autopilot.geometry import dot3, mat_vec, norm
+from autopilot.vec3 import to_array
 
 
 class BaselineGains(NamedTuple):
@@ -222,7 +223,7 @@ def _baseline_tick(P, A, S, xi, R, V, Omega, xi_r, v_r, a_r, dt):
     diag[_OMEGA_D_Z] = r_d
     diag[_D.T_cmd] = T_cmd
     diag[_D.Gamma_cmd] = Gamma
-    return T, Gamma_sat, flags, S_next, diag, act
+    return T, to_array(Gamma_sat), flags_array(flags), S_next, diag, act
 
 
 class BaselineState(NamedTuple):

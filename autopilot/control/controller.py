@@ -14,6 +14,7 @@ real-time autopilot; it holds no clock, no I/O and no mutable state of its own.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -32,9 +33,11 @@ from autopilot.control.params import (LAW_SIMPLE, LAWS, PARAMS, ControllerParams
                                       read_integrator, read_limits, read_model)
 from autopilot.control.reference import ReferenceSample
 from autopilot.control.allocation import NONE as NO_ALLOCATION
-from autopilot.control.rejoin import JOIN, virtual_reference
-from autopilot.control.saturation import clip_axis, saturation_stage
-from autopilot.geometry import cross, dot3, mat_t_vec, mat_vec, norm, quat_to_rot
+from autopilot.control.rejoin import JOIN, joining, virtual_reference
+from autopilot.control.saturation import clip_axis, flags_array, saturation_stage, store_flags
+from autopilot.geometry import quat_to_rot
+from autopilot.vec3 import (as_vec3, finite3, load3, rot, rot_t, store3, to_array, vcross as cross,
+                            vdot as dot3, vec3, vnorm as norm)
 
 DIAG = Layout([
     ("xi_tilde", 3, "m"),              # ξ − ξ_r
@@ -69,7 +72,9 @@ JOIN_STATE = STATE.slice("join")
 
 _P = PARAMS.indices()
 _S = STATE.indices()
+_SO = STATE.offsets()
 _D = DIAG.indices()
+_DO = DIAG.offsets()
 
 
 class Measurement(NamedTuple):
@@ -140,20 +145,20 @@ class Diagnostics:
 
 @njit(cache=True, inline="always")
 def _unpack_state(S):
-    """Views of the blocks of a packed ControllerState: I, İ, u, I_Ω̃, f_filt, primed, join."""
-    return (S[_S.I], S[_S.I_dot], S[_S.u], S[_S.I_Omega], S[_S.f_filt], S[_S.f_primed] != 0.0,
-            S[_S.join])
+    """The blocks of a packed ControllerState: I, İ, u, I_Ω̃, f_filt (Vec3), primed, join (a view)."""
+    return (load3(S, _SO.I), load3(S, _SO.I_dot), load3(S, _SO.u), load3(S, _SO.I_Omega),
+            load3(S, _SO.f_filt), S[_S.f_primed] != 0.0, S[_S.join])
 
 
 @njit(cache=True, inline="always")
 def _pack_state(I, I_dot, u, I_Omega, f_filt, f_primed, J):
     """A packed ControllerState from its blocks (the inverse of _unpack_state)."""
     S = np.empty(STATE_SIZE)
-    S[_S.I] = I
-    S[_S.I_dot] = I_dot
-    S[_S.u] = u
-    S[_S.I_Omega] = I_Omega
-    S[_S.f_filt] = f_filt
+    store3(S, _SO.I, I)
+    store3(S, _SO.I_dot, I_dot)
+    store3(S, _SO.u, u)
+    store3(S, _SO.I_Omega, I_Omega)
+    store3(S, _SO.f_filt, f_filt)
     S[_S.f_primed] = 1.0 if f_primed else 0.0
     S[_S.join] = J
     return S
@@ -163,13 +168,13 @@ def _pack_state(I, I_dot, u, I_Omega, f_filt, f_primed, J):
 def _diag_outer(diag, xi_tilde, alpha, f_bar_norm, Omega_d, Omega_d_dot, T_cmd, I, gamma_err,
                 join_offset_norm):
     """Write the outer loop's fields of DIAG."""
-    diag[_D.xi_tilde] = xi_tilde
+    store3(diag, _DO.xi_tilde, xi_tilde)
     diag[_D.alpha_r] = alpha
     diag[_D.f_p_bar_norm] = f_bar_norm
-    diag[_D.Omega_d] = Omega_d
-    diag[_D.Omega_d_dot] = Omega_d_dot
+    store3(diag, _DO.Omega_d, Omega_d)
+    store3(diag, _DO.Omega_d_dot, Omega_d_dot)
     diag[_D.T_cmd] = T_cmd
-    diag[_D.I] = I
+    store3(diag, _DO.I, I)
     diag[_D.gamma_err] = gamma_err
     diag[_D.join_offset] = join_offset_norm
 
@@ -177,8 +182,8 @@ def _diag_outer(diag, xi_tilde, alpha, f_bar_norm, Omega_d, Omega_d_dot, T_cmd, 
 @njit(cache=True, inline="always")
 def _diag_inner(diag, Omega_tilde, Gamma_cmd):
     """Write the inner loop's fields of DIAG."""
-    diag[_D.Omega_tilde] = Omega_tilde
-    diag[_D.Gamma_cmd] = Gamma_cmd
+    store3(diag, _DO.Omega_tilde, Omega_tilde)
+    store3(diag, _DO.Gamma_cmd, Gamma_cmd)
 
 
 @njit(cache=True, inline="always")
@@ -197,18 +202,27 @@ def _rotate_on_sphere(u, Omega_u, dt):
 @njit(cache=True, inline="always")
 def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, join, guard,
            I, I_dot, u, f_filt, f_init, J, xi, R, V, Omega, xi_r_true, v_r, a_r, j_r, dt):
-    """Outer loop and its state updates: (T, Ω_d, Ω̇_d) and the next I_ξ̃, İ_ξ̃, u, f_filt, join."""
-    v = mat_vec(R, V)
-    xi_r, v_r, a_r, j_r, J_next, join_offset_norm = virtual_reference(
-        join, model, limits, J, xi, R, V, xi_r_true, v_r, a_r, j_r, dt)
+    """Outer loop and its state updates: (T, Ω_d, Ω̇_d) and the next I_ξ̃, İ_ξ̃, u, f_filt, join.
+    Vectors are Vec3 (the measurement and the reference may arrive as arrays); the start and
+    rejoin strategy, while it shapes the reference, works on arrays."""
+    if joining(join, J):
+        xi_v, v_v, a_v, j_v, J_next, join_offset_norm = virtual_reference(
+            join, model, limits, J, to_array(xi), R, to_array(V), to_array(xi_r_true), to_array(v_r),
+            to_array(a_r), to_array(j_r), dt)
+        xi_r, v_r, a_r, j_r = as_vec3(xi_v), as_vec3(v_v), as_vec3(a_v), as_vec3(j_v)
+    else:
+        xi_r, v_r, a_r, j_r, J_next, join_offset_norm = (as_vec3(xi_r_true), as_vec3(v_r), as_vec3(a_r),
+                                                         as_vec3(j_r), J, 0.0)
+    xi, V, Omega = as_vec3(xi), as_vec3(V), as_vec3(Omega)
+    v = rot(R, V)
     xi_tilde = xi - xi_r                                        # (6)
     xi_tilde_dot = v - v_r
     if use_integral:
         I_ddot = integrator_accel(I, I_dot, xi_tilde, integ)                      # (29)
         I_dddot = integrator_jerk(I, I_dot, I_ddot, xi_tilde, xi_tilde_dot, integ)
     else:
-        I_ddot = np.zeros(3)
-        I_dddot = np.zeros(3)
+        I_ddot = vec3(0.0, 0.0, 0.0)
+        I_dddot = vec3(0.0, 0.0, 0.0)
     K_I = gains.K_I
     xi_bar = xi_r - K_I * I                                     # (30)
     v_bar = v_r - K_I * I_dot
@@ -216,14 +230,14 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
     j_bar = j_r - K_I * I_dddot
     y_bar = gains.K_xi * (xi - xi_bar)                          # ȳ = K_ξ ξ̄̃ (31), (36)
     y_bar_dot = gains.K_xi * (v - v_bar)                        # ṽ̄ = ṽ + K_I İ (31), C4
-    p = mat_vec(R, model.M_diag * V)                              # p = R M V
+    p = rot(R, model.M_diag * V)                                # p = R M V
     alpha = alpha_r(model, R, v_bar)                            # (34)
     alpha_dot = alpha_r_rate(model, R, Omega, v_bar, a_bar)
     f_bar = apparent_force(model, gains, p, v_bar, a_bar, y_bar)  # (37)
     T_cmd = thrust_command(model, gains, R, V, f_bar, alpha, alpha_dot, v_bar, y_bar)  # (25)
     T_applied, _ = clip_axis(T_cmd, limits.thrust_max)
     if not f_init:
-        f_filt = f_bar.copy()
+        f_filt = f_bar
     if deriv_mode == 1:
         f_bar_dot = (f_bar - f_filt) / tau                      # dirty derivative of f̄_p
         f_filt = f_filt + (1.0 - np.exp(-dt / tau)) * (f_bar - f_filt)
@@ -236,12 +250,12 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
             f_bar_dot = f_bar_dot + correction
     if simple:
         Omega_d, Omega_d_dot = simple_attitude(gains, R, Omega, f_bar, f_bar_dot, alpha, alpha_dot)
-        u_next = u.copy()
+        u_next = u
         gamma_err = 0.0
     else:
         Omega_d, Omega_d_dot, Omega_u, Omega_gamma = proposed_attitude(
             gains, R, Omega, f_bar, f_bar_dot, alpha, alpha_dot, u)
-        gamma_err = 1.0 - dot3(u, mat_t_vec(R, f_bar / max(norm(f_bar), 1e-9)))
+        gamma_err = 1.0 - dot3(u, rot_t(R, f_bar / max(norm(f_bar), 1e-9)))
         u_next = _rotate_on_sphere(u, Omega_u, dt)              # (22)
     if gains.omega_max > 0.0:
         # A bound on the commanded rate, as PX4's and ArduPilot's rate limits: it keeps a hard
@@ -252,9 +266,9 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
     if use_integral:
         I_next, I_dot_next = integrator_step(I, I_dot, I_ddot, dt)
     else:
-        I_next, I_dot_next = I.copy(), I_dot.copy()
+        I_next, I_dot_next = I, I_dot
     diag = np.zeros(N_DIAG)
-    _diag_outer(diag, xi - xi_r_true, alpha, norm(f_bar), Omega_d, Omega_d_dot, T_cmd, I,
+    _diag_outer(diag, xi - as_vec3(xi_r_true), alpha, norm(f_bar), Omega_d, Omega_d_dot, T_cmd, I,
                 gamma_err, join_offset_norm)
     return T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag
 
@@ -262,7 +276,7 @@ def _outer(model, gains, integ, limits, deriv_mode, tau, simple, use_integral, j
 @njit(cache=True, inline="always")
 def _inner(model, inner, limits, A, I_Omega, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
     """Inner loop (14), saturation (and allocation, with an actuator model A) and the
-    anti-windup update of I_Ω̃; fills diag's inner fields."""
+    anti-windup update of I_Ω̃; fills diag's inner fields. Vectors are Vec3."""
     Gamma_cmd, Omega_tilde = inner_torque(model, inner, R, V, Omega, Omega_d, Omega_d_dot, I_Omega)
     T, Gamma, flags, act = saturation_stage(T_cmd, Gamma_cmd, limits, A, V)
     I_Omega_next = inner_integrator_step(I_Omega, Omega_tilde, flags, dt, inner.anti_windup)
@@ -288,21 +302,22 @@ def _unpack(P):
 
 @njit(cache=True)
 def _tick(P, A, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
-    """Outer and inner loop at one rate in one compiled call (the hot path of campaigns)."""
+    """Outer and inner loop at one rate in one compiled call (TrackingController.step)."""
     model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = _unpack(P)
     I, I_dot, u, I_Omega, f_filt, f_primed, J = _unpack_state(S)
     T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(
         model, gains, integ, limits, deriv.f_p_dot, deriv.tau, simple, use_integral, join, guard,
         I, I_dot, u, f_filt, f_primed, J, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
-    T, Gamma, flags, I_Omega_next, act = _inner(model, inner, limits, A, I_Omega, R, V, Omega, T_cmd,
-                                                Omega_d, Omega_d_dot, dt, diag)
+    T, Gamma, flags, I_Omega_next, act = _inner(model, inner, limits, A, I_Omega, R, as_vec3(V), as_vec3(Omega),
+                                                T_cmd, Omega_d, Omega_d_dot, dt, diag)
     S_next = _pack_state(I_next, I_dot_next, u_next, I_Omega_next, f_filt, True, J_next)
-    finite = np.isfinite(T) and np.all(np.isfinite(Gamma))
-    return T, Gamma, flags, S_next, diag, finite, act
+    finite = math.isfinite(T) and finite3(Gamma)
+    return T, to_array(Gamma), flags_array(flags), S_next, diag, finite, act
 
 
-@njit(cache=True)
-def _outer_packed(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
+@njit(cache=True, inline="always")
+def _outer_step(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
+    """The outer loop on a packed state: T, Ω_d, Ω̇_d (Vec3), the next state (I_Ω̃ as it was), diag."""
     model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = _unpack(P)
     I, I_dot, u, I_Omega, f_filt, f_primed, J = _unpack_state(S)
     T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(
@@ -312,15 +327,30 @@ def _outer_packed(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
     return T_cmd, Omega_d, Omega_d_dot, S_next, diag
 
 
+@njit(cache=True, inline="always")
+def _inner_step(P, A, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
+    """The inner loop on a packed state: T, Γ (Vec3), flags (4-tuple), the next state, finite, actuators."""
+    model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = _unpack(P)
+    T, Gamma, flags, I_Omega_next, act = _inner(model, inner, limits, A, load3(S, _SO.I_Omega), R, as_vec3(V),
+                                                as_vec3(Omega), T_cmd, as_vec3(Omega_d), as_vec3(Omega_d_dot),
+                                                dt, diag)
+    S_next = S.copy()
+    store3(S_next, _SO.I_Omega, I_Omega_next)
+    finite = math.isfinite(T) and finite3(Gamma)
+    return T, Gamma, flags, S_next, finite, act
+
+
+@njit(cache=True)
+def _outer_packed(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
+    T_cmd, Omega_d, Omega_d_dot, S_next, diag = _outer_step(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
+    return T_cmd, to_array(Omega_d), to_array(Omega_d_dot), S_next, diag
+
+
 @njit(cache=True)
 def _inner_packed(P, A, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
-    model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = _unpack(P)
-    T, Gamma, flags, I_Omega_next, act = _inner(model, inner, limits, A, S[_S.I_Omega], R, V, Omega, T_cmd,
-                                                Omega_d, Omega_d_dot, dt, diag)
-    S_next = S.copy()
-    S_next[_S.I_Omega] = I_Omega_next
-    finite = np.isfinite(T) and np.all(np.isfinite(Gamma))
-    return T, Gamma, flags, S_next, finite, act
+    T, Gamma, flags, S_next, finite, act = _inner_step(P, A, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt,
+                                                       diag)
+    return T, to_array(Gamma), flags_array(flags), S_next, finite, act
 
 
 TICK = Layout([
@@ -334,33 +364,33 @@ TICK = Layout([
 ])
 """What `outer_inner_into` writes for the caller, besides the state, DIAG, flags and actuators."""
 _T = TICK.indices()
+_TO = TICK.offsets()
 
 
 @njit(cache=True)
 def outer_inner_into(P, A, S, xi, q, V, Omega, xi_r, v_r, a_r, j_r, dt_outer, dt_inner, since_outer,
                      thrust_max, torque_max, out, diag, flags, act):
     """The outer tick, then the inner tick and the saturation stage of one frame, in one
-    compiled call: `_outer_packed` then `_inner_packed` as ControlCore.outer_tick and
-    inner_tick call them (Ω_d carried forward by `since_outer`), so the numbers are theirs.
+    compiled call: the kernels of `_outer_packed` then `_inner_packed` as ControlCore.outer_tick
+    and inner_tick call them (Ω_d carried forward by `since_outer`), so the numbers are theirs.
     It writes into the caller's preallocated arrays: S (in place: the state after both loops,
     or after the outer loop alone when the command is not finite), `out` (laid out by TICK),
     diag (DIAG), flags (int8) and act; True when the command is finite."""
     R = quat_to_rot(q)
-    T_cmd, Omega_d, Omega_d_dot, S_outer, d = _outer_packed(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r,
-                                                            dt_outer)
-    T, Gamma, fl, S_inner, finite, a = _inner_packed(P, A, S_outer, R, V, Omega, T_cmd,
-                                                     Omega_d + Omega_d_dot * since_outer, Omega_d_dot,
-                                                     dt_inner, d)
+    T_cmd, Omega_d, Omega_d_dot, S_outer, d = _outer_step(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt_outer)
+    T, Gamma, fl, S_inner, finite, a = _inner_step(P, A, S_outer, R, V, Omega, T_cmd,
+                                                   Omega_d + Omega_d_dot * since_outer, Omega_d_dot,
+                                                   dt_inner, d)
     S[:] = S_inner if finite else S_outer
     out[_T.T_cmd] = T_cmd
-    out[_T.Omega_d] = Omega_d
-    out[_T.Omega_d_dot] = Omega_d_dot
+    store3(out, _TO.Omega_d, Omega_d)
+    store3(out, _TO.Omega_d_dot, Omega_d_dot)
     out[_T.thrust] = T
-    out[_T.torque] = Gamma
+    store3(out, _TO.torque, Gamma)
     out[_T.thrust_n] = T / thrust_max
-    out[_T.torque_n] = Gamma / torque_max
+    store3(out, _TO.torque_n, Gamma / torque_max)
     diag[:] = d
-    flags[:] = fl
+    store_flags(flags, fl)
     act[:] = a
     return finite
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from autopilot.geometry import dot3, norm
+from autopilot.vec3 import as_vec3, vdot as dot3, vnorm as norm
 
 
 @njit(cache=True, inline="always")
@@ -20,8 +20,8 @@ def sat(x, limit):
     """sat_limit(x) = x min(1, limit/|x|): saturation of the vector norm."""
     n = norm(x)
     if n <= limit:
-        return x.copy()
-    return x * (limit / n)
+        return as_vec3(x)
+    return as_vec3(x) * (limit / n)
 
 
 @njit(cache=True, inline="always")
@@ -29,9 +29,9 @@ def sat_rate(x, x_dot, limit):
     """d/dt sat_limit(x) for a given ẋ (the projection of ẋ tangent to the sphere when saturated)."""
     n = norm(x)
     if n <= limit:
-        return x_dot.copy()
-    xhat = x / n
-    return (limit / n) * (x_dot - xhat * dot3(xhat, x_dot))
+        return as_vec3(x_dot)
+    xhat = as_vec3(x) / n
+    return (limit / n) * (as_vec3(x_dot) - xhat * dot3(xhat, x_dot))
 
 
 @njit(cache=True, inline="always")

@@ -169,6 +169,12 @@ class Layout:
             start += f.size
         return namedtuple("Indices", names)(*values)
 
+    def offsets(self, prefix: str | None = None):
+        """A namedtuple of every top-level field's first position (of the nested layout at
+        `prefix`, into the whole array): where vec3.load3 and store3 read and write a block."""
+        idx = self.indices(prefix)
+        return type(idx)(*(i.start if isinstance(i, slice) else i for i in idx))
+
     def column(self, name: str) -> int:
         """Position of the column `name` (one float) in the array."""
         try:

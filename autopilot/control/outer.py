@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
-from autopilot.geometry import col_dot, cross, dot3, mat_t_vec, mat_vec, norm
+from autopilot.geometry import col_dot
+from autopilot.vec3 import add_x, row3, rot, rot_t, vcross as cross, vdot as dot3, vec3, vnorm as norm
 
 _TINY = 1e-9
 
@@ -76,11 +76,9 @@ def drag_force(model, V):
 @njit(cache=True, inline="always")
 def momentum_rate(model, R, V, thrust):
     """ṗ = d/dt (R M V) from (4a) with Δ_F = 0: β_gb e3 + R (F_d(V) + T e1); free of Ω."""
-    F = drag_force(model, V)
-    F[0] += thrust
-    out = mat_vec(R, F)
-    out[2] += model.beta_gb
-    return out
+    F = add_x(drag_force(model, V), thrust)
+    out = rot(R, F)
+    return vec3(out[0], out[1], out[2] + model.beta_gb)
 
 
 @njit(cache=True, inline="always")
@@ -92,7 +90,7 @@ def alpha_r(model, R, v_bar):
 @njit(cache=True, inline="always")
 def alpha_r_rate(model, R, Omega, v_bar, a_bar):
     """α̇_r = m12 e1ᵀ (Rᵀv̄_r × Ω + Rᵀ v̄̇_r), from Ṙᵀ = −Ω× Rᵀ."""
-    w = mat_t_vec(R, v_bar)
+    w = rot_t(R, v_bar)
     return model.m12 * (w[1] * Omega[2] - w[2] * Omega[1] + col_dot(R, 0, a_bar))
 
 
@@ -101,7 +99,7 @@ def apparent_force(model, gains, p, v_bar, a_bar, y_bar):
     """f̄_p of (37) built on f_p of (35) (inertial frame)."""
     m2 = model.m2
     f_p = -model.beta_dl * p - model.beta_dq * norm(v_bar) * p - m2 * a_bar   # (35), C2
-    f_p[2] += model.beta_gb
+    f_p = vec3(f_p[0], f_p[1], f_p[2] + model.beta_gb)
     return f_p + gains.k_p1 * (p - m2 * v_bar) + position_feedback(gains.K_xi, y_bar, gains.eta) / m2  # (37)
 
 
@@ -134,7 +132,7 @@ def thrust_command(model, gains, R, V, f_bar, alpha, alpha_dot, v_bar, y_bar):
 @njit(cache=True, inline="always")
 def roll_term(R, Omega, k_lambda):
     """λ = k_λ e1ᵀ(e3 × Rᵀe3) (39) and λ̇ (with d/dt Rᵀe3 = Rᵀe3 × Ω)."""
-    g3 = R[2, :]
+    g3 = row3(R, 2)
     lam = -k_lambda * g3[1]
     lam_dot = -k_lambda * (g3[2] * Omega[0] - g3[0] * Omega[2])
     return lam, lam_dot
@@ -146,41 +144,39 @@ def proposed_attitude(gains, R, Omega, f_bar, f_bar_dot, alpha, alpha_dot, u):
 
     Returns (Omega_d, Omega_d_dot, Omega_u, Omega_gamma).
     """
-    e1 = np.array([1.0, 0.0, 0.0])
+    e1 = vec3(1.0, 0.0, 0.0)
     nf = max(norm(f_bar), _TINY)
     gamma = f_bar / nf
     Omega_gamma = -cross(f_bar, f_bar_dot) / (nf * nf)                    # (23)
-    g = mat_t_vec(R, gamma)                                               # Rᵀγ
+    g = rot_t(R, gamma)                                                   # Rᵀγ
     s = sigma(alpha, gains.epsilon, gains.sigma_forward)
     a = nf / s                                                            # |f̄_p| / σ(α_r)
     e1u = cross(e1, u)
     denom = max(1.0 + dot3(u, g), _TINY)
     w = cross(g, u) / denom
     lam, lam_dot = roll_term(R, Omega, gains.k_lambda)
-    Omega_d = a * e1u - gains.k_u * w                                     # (27), first row
-    Omega_d[0] += lam
-    RtOg = mat_t_vec(R, Omega_gamma)
+    Omega_d = add_x(a * e1u - gains.k_u * w, lam)                         # (27), first row
+    RtOg = rot_t(R, Omega_gamma)
     Omega_u = a * e1u + (RtOg - u * dot3(u, RtOg)) + lam * (e1 - u * u[0])   # (27), second row
     u_dot = cross(u, Omega_u)                                             # (22)
     # Ω̇_d: differentiate each factor of the first row of (27).
     a_dot = dot3(f_bar, f_bar_dot) / nf / s - nf * sigma_slope(alpha, gains.epsilon, gains.sigma_forward) * alpha_dot / (s * s)
     g_dot = cross(g, Omega + RtOg)
     w_dot = (cross(g_dot, u) + cross(g, u_dot)) / denom - w * (dot3(u_dot, g) + dot3(u, g_dot)) / denom
-    Omega_d_dot = a_dot * e1u + a * cross(e1, u_dot) - gains.k_u * w_dot
-    Omega_d_dot[0] += lam_dot
+    Omega_d_dot = add_x(a_dot * e1u + a * cross(e1, u_dot) - gains.k_u * w_dot, lam_dot)
     return Omega_d, Omega_d_dot, Omega_u, Omega_gamma
 
 
 @njit(cache=True, inline="always")
 def simple_attitude(gains, R, Omega, f_bar, f_bar_dot, alpha, alpha_dot):
     """Ω_d of the simple controller (21), with σ(α_r) and the roll term λ e1; Ω̇_d exact."""
-    gf = mat_t_vec(R, f_bar)
-    gf_dot = cross(gf, Omega) + mat_t_vec(R, f_bar_dot)
+    gf = rot_t(R, f_bar)
+    gf_dot = cross(gf, Omega) + rot_t(R, f_bar_dot)
     s = sigma(alpha, gains.epsilon, gains.sigma_forward)
     s_dot = sigma_slope(alpha, gains.epsilon, gains.sigma_forward) * alpha_dot
     lam, lam_dot = roll_term(R, Omega, gains.k_lambda)
-    Omega_d = np.array([lam, -gf[2] / s, gf[1] / s])                       # (21)
-    Omega_d_dot = np.array([lam_dot,
+    Omega_d = vec3(lam, -gf[2] / s, gf[1] / s)                             # (21)
+    Omega_d_dot = vec3(lam_dot,
                             -gf_dot[2] / s + gf[2] * s_dot / (s * s),
-                            gf_dot[1] / s - gf[1] * s_dot / (s * s)])
+                       gf_dot[1] / s - gf[1] * s_dot / (s * s))
     return Omega_d, Omega_d_dot

@@ -16,6 +16,7 @@ from numba import njit
 
 from autopilot.control.join import JoinParams
 from autopilot.control.layout import Layout
+from autopilot.vec3 import load3
 
 LAWS = ("proposed", "simple")
 LAW_SIMPLE = LAWS.index("simple")
@@ -156,29 +157,33 @@ PARAMS = Layout.of(ControllerParams, choices={"law": LAWS})
 """The packed ControllerParams of the compiled tick: its fields in order, nested tuples inline."""
 
 _M = Layout.of(ControlModel).indices()
+_MO = Layout.of(ControlModel).offsets()
 _G = Layout.of(OuterGains).indices()
+_GO = Layout.of(OuterGains).offsets()
 _I = Layout.of(IntegratorParams).indices()
 _N = Layout.of(InnerGains).indices()
+_NO = Layout.of(InnerGains).offsets()
 _L = Layout.of(Limits).indices()
+_LO = Layout.of(Limits).offsets()
 _D = Layout.of(DerivativeOptions).indices()
 _A = Layout.of(AttitudeGuard).indices()
 
 
 @njit(cache=True, inline="always")
 def read_model(B):
-    """The ControlModel packed in the block B (PARAMS' "model" block or the baseline's). The
-    read_* give views of B, not copies: the law reads its parameters every tick and never
-    writes them."""
+    """The ControlModel packed in the block B (PARAMS' "model" block or the baseline's). In the
+    read_* the 3-vectors are Vec3 (autopilot.vec3): values, so the law's parameter tuples hold
+    no array to count references to."""
     return ControlModel(m=B[_M.m], m1=B[_M.m1], m2=B[_M.m2], k_dl1=B[_M.k_dl1], k_dl2=B[_M.k_dl2],
                         k_dq1=B[_M.k_dq1], k_dq2=B[_M.k_dq2], beta_gb=B[_M.beta_gb],
-                        J=B[_M.J], r_G=B[_M.r_G], g=B[_M.g], m12=B[_M.m12],
-                        beta_dl=B[_M.beta_dl], beta_dq=B[_M.beta_dq], M_diag=B[_M.M_diag],
-                        K_dl=B[_M.K_dl], K_dq=B[_M.K_dq])
+                        J=load3(B, _MO.J), r_G=load3(B, _MO.r_G), g=B[_M.g], m12=B[_M.m12],
+                        beta_dl=B[_M.beta_dl], beta_dq=B[_M.beta_dq], M_diag=load3(B, _MO.M_diag),
+                        K_dl=load3(B, _MO.K_dl), K_dq=load3(B, _MO.K_dq))
 
 
 @njit(cache=True, inline="always")
 def read_gains(B):
-    return OuterGains(k_p1=B[_G.k_p1], k_p2=B[_G.k_p2], K_xi=B[_G.K_xi], K_I=B[_G.K_I],
+    return OuterGains(k_p1=B[_G.k_p1], k_p2=B[_G.k_p2], K_xi=load3(B, _GO.K_xi), K_I=load3(B, _GO.K_I),
                       eta=B[_G.eta], k_u=B[_G.k_u], epsilon=B[_G.epsilon], k_lambda=B[_G.k_lambda],
                       sigma_forward=B[_G.sigma_forward] != 0.0, omega_max=B[_G.omega_max])
 
@@ -191,12 +196,12 @@ def read_integrator(B):
 
 @njit(cache=True, inline="always")
 def read_inner(B):
-    return InnerGains(K1=B[_N.K1], K2=B[_N.K2], anti_windup=B[_N.anti_windup] != 0.0)
+    return InnerGains(K1=load3(B, _NO.K1), K2=load3(B, _NO.K2), anti_windup=B[_N.anti_windup] != 0.0)
 
 
 @njit(cache=True, inline="always")
 def read_limits(B):
-    return Limits(thrust_max=B[_L.thrust_max], torque_max=B[_L.torque_max])
+    return Limits(thrust_max=B[_L.thrust_max], torque_max=load3(B, _LO.torque_max))
 
 
 @njit(cache=True, inline="always")

@@ -13,7 +13,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from numba import njit
 
-from autopilot.geometry import mat_vec
+from autopilot.vec3 import rot as rotate, vec3
 
 
 class ReferenceSample(NamedTuple):
@@ -70,11 +70,11 @@ class CircleReference:
 
 @njit(cache=True, inline="always")
 def _circle(r, w, s, t0, origin, rot, t):
-    """ξ_r, v_r, v̇_r, v̈_r of the circle: along-track r sin θ, cross-track s r (1 − cos θ)."""
+    """ξ_r, v_r, v̇_r, v̈_r (Vec3) of the circle: along-track r sin θ, cross-track s r (1 − cos θ)."""
     th = w * (t - t0)
     c, sn = math.cos(th), math.sin(th)
-    xi = origin + mat_vec(rot, np.array([r * sn, s * r * (1.0 - c), 0.0]))
-    v = mat_vec(rot, np.array([r * w * c, s * r * w * sn, 0.0]))
-    a = mat_vec(rot, np.array([-r * w * w * sn, s * r * w * w * c, 0.0]))
-    j = mat_vec(rot, np.array([-r * w ** 3 * c, -s * r * w ** 3 * sn, 0.0]))
+    xi = origin + rotate(rot, vec3(r * sn, s * r * (1.0 - c), 0.0))
+    v = rotate(rot, vec3(r * w * c, s * r * w * sn, 0.0))
+    a = rotate(rot, vec3(-r * w * w * sn, s * r * w * w * c, 0.0))
+    j = rotate(rot, vec3(-r * w ** 3 * c, -s * r * w ** 3 * sn, 0.0))
     return xi, v, a, j

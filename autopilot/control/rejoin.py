@@ -257,12 +257,18 @@ def _advance(Jn, join, model, limits, xi_r, v_r, a_r, j_r, dt):
 
 
 @njit(cache=True, inline="always")
+def joining(join, J):
+    """The strategy shapes this tick's reference: it is on and has not handed over to ξ_r."""
+    return join.enabled and J[_J.phase] != DONE
+
+
+@njit(cache=True, inline="always")
 def virtual_reference(join, model, limits, J, xi, R, V, xi_r, v_r, a_r, j_r, dt):
     """ξ_v, v_v, a_v, j_v for this tick, the next JOIN block and |ξ_v − ξ_r|. A vehicle that
     has fallen more than `rejoin_distance` behind ξ_v (a turn it could not follow: a strong
     current, a heavy Munk moment) is joined again from where it is and where it points, at
     most once per REJOIN_MIN_TIME."""
-    if not join.enabled or J[_J.phase] == DONE:
+    if not joining(join, J):
         return xi_r, v_r, a_r, j_r, J, 0.0                      # the caller copies J into the next state
     Jn = J.copy()
     if J[_J.phase] == NOT_STARTED:                              # engage

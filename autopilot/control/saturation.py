@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from autopilot.control.allocation import N_ACTUATORS, allocate
+from autopilot.vec3 import as_vec3, to_array, vec3
 
 
 @njit(cache=True, inline="always")
@@ -27,13 +28,27 @@ def clip_axis(value, limit):
 
 @njit(cache=True, inline="always")
 def saturate(thrust, torque, limits):
-    """|T| ≤ T_max, |Γ_i| ≤ Γ_max,i (Section IV). Returns (T, Γ, flags)."""
-    flags = np.zeros(4, dtype=np.int8)
-    T, flags[0] = clip_axis(thrust, limits.thrust_max)
-    Gamma = np.empty(3)
-    for i in range(3):
-        Gamma[i], flags[i + 1] = clip_axis(torque[i], limits.torque_max[i])
-    return T, Gamma, flags
+    """|T| ≤ T_max, |Γ_i| ≤ Γ_max,i (Section IV). Returns (T, Γ, flags), flags a 4-tuple."""
+    T, f0 = clip_axis(thrust, limits.thrust_max)
+    G0, f1 = clip_axis(torque[0], limits.torque_max[0])
+    G1, f2 = clip_axis(torque[1], limits.torque_max[1])
+    G2, f3 = clip_axis(torque[2], limits.torque_max[2])
+    return T, vec3(G0, G1, G2), (f0, f1, f2, f3)
+
+
+@njit(cache=True, inline="always")
+def store_flags(out, flags):
+    """out[0:4] = the 4-tuple of flags."""
+    for i in range(4):
+        out[i] = flags[i]
+
+
+@njit(cache=True, inline="always")
+def flags_array(flags):
+    """The flags as a new int8 array (what leaves the compiled code: ActuatorCommand.flags)."""
+    out = np.empty(4, dtype=np.int8)
+    store_flags(out, flags)
+    return out
 
 
 @njit(cache=True)
@@ -46,8 +61,7 @@ def saturation_stage(thrust, torque, limits, A, V):
     T, Gamma, flags = saturate(thrust, torque, limits)
     if A.shape[0] == 0:
         return T, Gamma, flags, np.zeros(N_ACTUATORS)
-    T_a, Gamma_a, flags_a, act = allocate(A, T, Gamma, V)
-    for i in range(4):
-        if flags[i] == 0:
-            flags[i] = flags_a[i]
-    return T_a, Gamma_a, flags, act
+    T_a, Gamma_a, flags_a, act = allocate(A, T, to_array(Gamma), to_array(V))
+    f0, f1, f2, f3 = flags
+    return T_a, as_vec3(Gamma_a), (f0 if f0 != 0 else int(flags_a[0]), f1 if f1 != 0 else int(flags_a[1]),
+                                   f2 if f2 != 0 else int(flags_a[2]), f3 if f3 != 0 else int(flags_a[3])), act

@@ -53,6 +53,7 @@ from autopilot.control.params import Limits
 from autopilot.control.reference import CircleReference, Reference, _circle
 from autopilot.geometry import quat_to_rot
 from autopilot.runtime.scheduler import lockstep_deadline
+from autopilot.vec3 import store3
 from autopilot.vehicle.state_input import checked_state
 from auv_tools.offline.closed_loop import (Controller, RunRecord, as_controller, default_rates, reference_for,
                                            run_closed_loop)
@@ -252,7 +253,7 @@ def fly_case(law, P, A, S0, kind, VP, x0, lim, finned, M, F, C, RC, n_frames, pe
     act = np.zeros(N_ACTUATORS)
     diag = np.zeros(N_DIAG)
     out = np.zeros(_TICK_SIZE)
-    xi_r = np.zeros(3)
+    xi_r, v_r, a_r, j_r = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)   # the sample, in place
     answered = False
     for k in range(n_frames):
         # the simulated vehicle's state frame k
@@ -275,8 +276,11 @@ def fly_case(law, P, A, S0, kind, VP, x0, lim, finned, M, F, C, RC, n_frames, pe
         i_due, i_k, i_deadline, i_dt = lockstep_deadline(t, i_start, i_k, inner_period, i_prev)
         fused = False
         if o_due:
-            xi_r, v_r, a_r, j_r = _circle(RC[_C.radius], RC[_C.omega], RC[_C.turn], RC[_C.t0], origin, rc,
-                                          t - 0.0)
+            xr, vr, ar, jr = _circle(RC[_C.radius], RC[_C.omega], RC[_C.turn], RC[_C.t0], origin, rc, t - 0.0)
+            store3(xi_r, 0, xr)
+            store3(v_r, 0, vr)
+            store3(a_r, 0, ar)
+            store3(j_r, 0, jr)
             if law == TRACKING and i_due:
                 if not outer_inner_into(P, A, S, xi, q, V, Om, xi_r, v_r, a_r, j_r, o_dt, i_dt, 0.0, thrust_max,
                                         torque_max, out, diag, flags, act):
