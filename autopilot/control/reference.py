@@ -13,7 +13,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from numba import njit
 
-from autopilot.vec3 import rot as rotate, vec3
+from autopilot.vec3 import rot as rotate, to_array, vec3
 
 
 class ReferenceSample(NamedTuple):
@@ -64,8 +64,8 @@ class CircleReference:
         return self.speed
 
     def sample(self, t: float) -> ReferenceSample:
-        return ReferenceSample(*_circle(self.radius, self.omega, float(self.turn), self.t0,
-                                        self.origin, self._rot, t))
+        return ReferenceSample(*_circle_arrays(self.radius, self.omega, float(self.turn), self.t0,
+                                               self.origin, self._rot, t))
 
 
 @njit(cache=True, inline="always")
@@ -78,3 +78,11 @@ def _circle(r, w, s, t0, origin, rot, t):
     a = rotate(rot, vec3(-r * w * w * sn, s * r * w * w * c, 0.0))
     j = rotate(rot, vec3(-r * w ** 3 * c, -s * r * w ** 3 * sn, 0.0))
     return xi, v, a, j
+
+
+@njit(cache=True)
+def _circle_arrays(r, w, s, t0, origin, rot, t):
+    """_circle's four vectors as arrays, for Python: numba hands an array over faster than the
+    Vec3 conversion does."""
+    xi, v, a, j = _circle(r, w, s, t0, origin, rot, t)
+    return to_array(xi), to_array(v), to_array(a), to_array(j)
