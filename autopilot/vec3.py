@@ -99,13 +99,17 @@ def _operand(t) -> bool:
 # arrays (x/0 is ±inf or nan), not Python's ZeroDivisionError of numba's scalar `/`.
 
 def _components(context, builder, ty, val):
-    """The three float64 components of an operand: a Vec3's, a 1-D array's first three
-    elements (no bounds check, as numba's own indexing), or a scalar thrice."""
+    """The three float64 components of an operand: a Vec3's, a 1-D array's three elements
+    (ValueError for an array of another length, as numpy's broadcasting would refuse it), or a
+    scalar thrice."""
     if _vec(ty):
         v = cgutils.create_struct_proxy(ty)(context, builder, value=val)
         return [v.x, v.y, v.z]
     if _arr(ty):
         ary = context.make_array(ty)(context, builder, val)
+        (n,) = cgutils.unpack_tuple(builder, ary.shape, 1)
+        with builder.if_then(builder.icmp_signed("!=", n, context.get_constant(types.intp, 3)), likely=False):
+            context.call_conv.return_user_exc(builder, ValueError, ("a Vec3 operation needs an array of 3",))
         out = []
         for i in range(3):
             ptr = cgutils.get_item_pointer(context, builder, ty, ary, [context.get_constant(types.intp, i)])

@@ -109,6 +109,13 @@ def test_division_by_zero_is_ieees_as_numpys_not_an_exception():
         same_bits(_vv(3, a, np.zeros(3)), a / np.zeros(3))
 
 
+def test_an_array_of_another_length_is_refused_not_read_past_its_end():
+    with pytest.raises(ValueError, match="array of 3"):
+        _mixed(0, np.ones(3), np.ones(2))
+    with pytest.raises(ValueError, match="array of 3"):
+        _mixed(2, np.ones(3), np.ones(4))
+
+
 @njit
 def _index(v, i):
     return v[i]
