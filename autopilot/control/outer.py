@@ -6,6 +6,7 @@ integrator off they equal ξ_r, v_r, ... and the formulas are those of Section I
 Corrections to the printed paper (docs/controller.md): C1, the sign of the β_dq term in T_p
 (11)/(13)/(35); C2, −β_dl p (not P) in f_p. The model's derived quantities (m12, β_dl, β_dq,
 the diagonals of M̂, K̂_dl, K̂_dq) are fields of ControlModel, computed once by control_model.
+The 3-vectors are autopilot.vec3's Vec3 values (arrays work too: tests pass arrays).
 """
 
 from __future__ import annotations
