@@ -105,44 +105,54 @@ def _cross_flow(L, diam, cd_2D, strips, v_r, r, rho, tau):
     tau[5] += N
 
 
-@njit(cache=True)
-def _minus_skew(C, r, c, a):
-    """C[r:r+3, c:c+3] = −S(a)."""
-    C[r + 0, c + 1] = a[2]
-    C[r + 0, c + 2] = -a[1]
-    C[r + 1, c + 0] = -a[2]
-    C[r + 1, c + 2] = a[0]
-    C[r + 2, c + 0] = a[1]
-    C[r + 2, c + 1] = -a[0]
+@njit(cache=True, inline="always")
+def _sym(Mflat, off, i, j):
+    """Entry (i, j) of the symmetric part ½ (M + Mᵀ) of the 6×6 matrix packed row by row at off."""
+    return 0.5 * (Mflat[off + 6 * i + j] + Mflat[off + 6 * j + i])
+
+
+@njit(cache=True, inline="always")
+def _c_entry(i, j, a0, a1, a2, b0, b1, b2, munk_free):
+    """C[i, j] of C(ν) = [[0, −S(d1)], [−S(d1), −S(d2)]] (Fossen 2021, (3.46)), d1 = (a0, a1, a2),
+    d2 = (b0, b1, b2); with `munk_free` the added-mass entries C[4][0], C[0][4], C[4][2],
+    C[2][4], C[5][0], C[0][5], C[5][1], C[1][5] are zero (see _coriolis_into)."""
+    if munk_free and ((i == 4 and (j == 0 or j == 2)) or (j == 4 and (i == 0 or i == 2))
+                      or (i == 5 and (j == 0 or j == 1)) or (j == 5 and (i == 0 or i == 1))):
+        return 0.0
+    if i < 3 and j < 3:
+        return 0.0
+    if i < 3:                                   # −S(d1) at rows 0..2, columns 3..5
+        x, y, z, r, c = a0, a1, a2, i, j - 3
+    elif j < 3:                                 # −S(d1) at rows 3..5, columns 0..2
+        x, y, z, r, c = a0, a1, a2, i - 3, j
+    else:                                       # −S(d2)
+        x, y, z, r, c = b0, b1, b2, i - 3, j - 3
+    if r == 0:
+        return z if c == 1 else (-y if c == 2 else 0.0)
+    if r == 1:
+        return -z if c == 0 else (x if c == 2 else 0.0)
+    return y if c == 0 else (-x if c == 1 else 0.0)
 
 
 @njit(cache=True)
 def _coriolis_into(Mflat, off, nu, out, munk_free):
     """out += C(ν) ν with C = m2c(M, ν) (Fossen 2021, (3.46)); with `munk_free` the added-mass
     entries C[4][0], C[0][4], C[4][2], C[2][4], C[5][0], C[0][5], C[5][1], C[1][5] are zero,
-    the published model's choice (no Munk moment without quadratic rotational damping)."""
-    M = np.empty((6, 6))
-    for i in range(6):
-        for j in range(6):
-            M[i, j] = 0.5 * (Mflat[off + 6 * i + j] + Mflat[off + 6 * j + i])
-    d1 = np.zeros(3)
-    d2 = np.zeros(3)
-    for i in range(3):
-        for j in range(3):
-            d1[i] += M[i, j] * nu[j] + M[i, 3 + j] * nu[3 + j]
-            d2[i] += M[3 + i, j] * nu[j] + M[3 + i, 3 + j] * nu[3 + j]
-    C = np.zeros((6, 6))
-    # C = [[0, −S(d1)], [−S(d1), −S(d2)]], S(a) b = a × b
-    _minus_skew(C, 0, 3, d1)
-    _minus_skew(C, 3, 0, d1)
-    _minus_skew(C, 3, 3, d2)
-    if munk_free:
-        C[4, 0] = C[0, 4] = C[4, 2] = C[2, 4] = 0.0
-        C[5, 0] = C[0, 5] = C[5, 1] = C[1, 5] = 0.0
+    the published model's choice (no Munk moment without quadratic rotational damping). In
+    scalars, with no 6×6 matrix built: the same products and sums in the same order as
+    forming M = sym(M), d1, d2 and C and then C ν (each row summed over all six columns)."""
+    a0 = a1 = a2 = b0 = b1 = b2 = 0.0            # d1 = M11 ν1 + M12 ν2, d2 = M21 ν1 + M22 ν2
+    for j in range(3):
+        a0 += _sym(Mflat, off, 0, j) * nu[j] + _sym(Mflat, off, 0, 3 + j) * nu[3 + j]
+        a1 += _sym(Mflat, off, 1, j) * nu[j] + _sym(Mflat, off, 1, 3 + j) * nu[3 + j]
+        a2 += _sym(Mflat, off, 2, j) * nu[j] + _sym(Mflat, off, 2, 3 + j) * nu[3 + j]
+        b0 += _sym(Mflat, off, 3, j) * nu[j] + _sym(Mflat, off, 3, 3 + j) * nu[3 + j]
+        b1 += _sym(Mflat, off, 4, j) * nu[j] + _sym(Mflat, off, 4, 3 + j) * nu[3 + j]
+        b2 += _sym(Mflat, off, 5, j) * nu[j] + _sym(Mflat, off, 5, 3 + j) * nu[3 + j]
     for i in range(6):
         acc = 0.0
         for j in range(6):
-            acc += C[i, j] * nu[j]
+            acc += _c_entry(i, j, a0, a1, a2, b0, b1, b2, munk_free) * nu[j]
         out[i] += acc
 
 
