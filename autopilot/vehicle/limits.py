@@ -77,6 +77,11 @@ class Sample:
     surfacing: bool = False        # SURFACE flies: shallow is where it goes, never a dive
 
 
+_ROLL_MARGIN = 1e-9
+"""rad: check_tick's fast path leaves a roll this close to FS_ROLL_MAX to breaches(), whose
+quat_to_euler may differ from the scalar formula in the last bits."""
+
+
 @dataclass(frozen=True)
 class Trip:
     limit: Limit
@@ -87,6 +92,10 @@ class Trip:
 class Report:
     trips: tuple[Trip, ...] = ()   # limits that trip on this tick
     ended: tuple[Limit, ...] = ()  # tripped limits whose breach ended on this tick, the first time since the trip
+
+
+_NOTHING = Report()
+"""The report of a tick that changes nothing (check_tick's fast path; a Report is immutable)."""
 
 
 class TrackWatch:
@@ -165,16 +174,45 @@ class LimitMonitor:
         self._state: dict[Limit, _State] = {limit: _State() for limit in Limit}
         self._trips = 0
         self.texts: dict[Limit, str] = {}        # the last sentence of each breach
+        self._quiet = True                       # nothing tripped or breached (see _settled)
 
     def check(self, s: Sample) -> Report:
         err = _distance(s.xi, s.xi_r) if s.xi_r is not None and s.flying else None
         growth = self.track.update(s.t, err, s.reference_epoch, self.failsafes)
-        now = breaches(s, self.failsafes, growth)
+        return self._latch(breaches(s, self.failsafes, growth), s.flying)
+
+    def check_tick(self, t: float, xi: np.ndarray, q: np.ndarray, xi_r: np.ndarray | None, reference_epoch: int,
+                   home: np.ndarray | None, flying: bool, surfacing: bool = False) -> Report:
+        """`check(Sample(t, xi, ...))` with the same result and the same state afterwards, for
+        every control tick: while nothing is tripped or breached and scalar tests show that no
+        limit can be breached (roll with a margin, so a rounding difference from
+        quat_to_euler never decides), no Sample, no Euler angles, no sentences are made."""
+        fs = self.failsafes
+        err = _distance(xi, xi_r) if xi_r is not None and flying else None
+        growth = self.track.update(t, err, reference_epoch, fs)
+        if self._quiet:
+            depth = float(xi[2])
+            if not ((fs.depth_max > 0 and depth > fs.depth_max)
+                    or (fs.depth_min > 0 and xi_r is not None and not surfacing and depth < fs.depth_min
+                        and xi_r[2] > fs.depth_min + fs.dive_margin)
+                    or (fs.range_max > 0 and home is not None
+                        and math.hypot(float(xi[0] - home[0]), float(xi[1] - home[1])) > fs.range_max)
+                    or (fs.xi_growth > 0 and growth is not None and growth > fs.xi_growth)):
+                if fs.roll_max <= 0:
+                    return _NOTHING
+                w, x, y, z = q.tolist()
+                if abs(math.atan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))) < fs.roll_max - _ROLL_MARGIN:
+                    return _NOTHING
+        s = Sample(t, xi, q, xi_r, reference_epoch, home, flying, surfacing)
+        return self._latch(breaches(s, fs, growth), flying)
+
+    def _latch(self, now: dict[Limit, str], flying: bool) -> Report:
+        """Apply the latching rules (module doc) to the limits breached `now`."""
         self.texts.update(now)
         trips, ended = [], []
         for limit, st in self._state.items():
             breached = limit in now
-            if breached and not st.tripped and s.flying:
+            if breached and not st.tripped and flying:
                 self._trips += 1
                 st.tripped, st.acked, st.ended, st.order = True, False, False, self._trips
                 trips.append(Trip(limit, now[limit]))
@@ -184,7 +222,13 @@ class LimitMonitor:
             if st.tripped and st.acked and not breached:
                 st.tripped = False
             st.breached = breached
+        self._settled()
         return Report(tuple(trips), tuple(ended))
+
+    def _settled(self) -> None:
+        """Note whether every limit is at rest (not tripped, not breached): then a tick that
+        breaches nothing changes nothing, which check_tick's fast path relies on."""
+        self._quiet = not any(st.tripped or st.breached for st in self._state.values())
 
     def acknowledge(self) -> None:
         """The operator selected a mode: every latched limit is acknowledged; one whose breach
@@ -194,17 +238,21 @@ class LimitMonitor:
                 st.acked = True
                 if not st.breached:
                     st.tripped = False
+        self._settled()
 
     def reset(self) -> None:
         """Disarmed: nothing tripped, the track watch from the start."""
         for st in self._state.values():
             st.tripped = st.acked = st.breached = False
         self.track.reset()
+        self._quiet = True
 
     # -- what the supervisor shows -----------------------------------------------------------
     @property
     def latched(self) -> tuple[Limit, ...]:
         """The limits tripped and not yet acknowledged, earliest first."""
+        if self._quiet:
+            return ()
         states = sorted(((st.order, limit) for limit, st in self._state.items() if st.tripped and not st.acked),
                         key=lambda x: x[0])
         return tuple(limit for _, limit in states)
@@ -212,4 +260,6 @@ class LimitMonitor:
     @property
     def holding(self) -> tuple[Limit, ...]:
         """The tripped limits whose breach lasts (the operator's choice of mode is restricted)."""
+        if self._quiet:
+            return ()
         return tuple(limit for limit, st in self._state.items() if st.tripped and st.breached)

@@ -51,7 +51,7 @@ from autopilot.mission.validation import fence_problem, mission_fence_problem
 from autopilot.requests import (Arm, ChangeSpeed, Disarm, Event, GuidedPosition, GuidedVelocity, Outcome, Pending,
                                 Request, ReturnToLaunch, SetMode, StartMission)
 from autopilot.vehicle.core import ControlCore, Failsafe
-from autopilot.vehicle.limits import Limit, LimitMonitor, Sample
+from autopilot.vehicle.limits import Limit, LimitMonitor
 from autopilot.vehicle.modes import FAILSAFE_EXITS, Decision, EndAction, FailsafeAction, Mode, ModeMachine
 
 Emit = Callable[[Event | ProgressEvent], None]
@@ -428,12 +428,11 @@ class Supervisor:
         if r is None or r.state is None:
             return
         f = r.state
-        flying = self.core.armed and self.modes.mode.flying
-        report = self.limits.check(Sample(
-            t=f.time_usec * 1e-6, xi=np.asarray(f.xi, dtype=float), q=np.asarray(f.q, dtype=float),
-            xi_r=np.asarray(r.reference.xi, dtype=float) if r.reference is not None else None,
-            reference_epoch=self.core.reference_epoch, home=self.home_ned, flying=flying,
-            surfacing=self.modes.mode is Mode.SURFACE))
+        mode = self.modes.mode
+        report = self.limits.check_tick(
+            f.time_usec * 1e-6, np.asarray(f.xi, dtype=float), np.asarray(f.q, dtype=float),
+            np.asarray(r.reference.xi, dtype=float) if r.reference is not None else None,
+            self.core.reference_epoch, self.home_ned, self.core.armed and mode.flying, mode is Mode.SURFACE)
         for trip in report.trips:
             action = FailsafeAction(getattr(self.config.failsafes, _ACTION_KEY[trip.limit]))
             self.emit(Event.critical(f"FAILSAFE {trip.limit.value}: {trip.text}; action {action.value}"))

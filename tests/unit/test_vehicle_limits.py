@@ -196,3 +196,87 @@ def test_one_trip_per_breach_whatever_the_acknowledgements(events):
         assert (m.holding == (Limit.DEPTH,)) == (tripped and breached), (events, m.holding)
     breaches_begun = sum(1 for k, (b, a) in enumerate(events) if a == "check" and b)
     assert trips <= breaches_begun, "never more trips than breached ticks"
+
+
+def _both_ways(steps, fs=FS):
+    """Run `steps` ("check", Sample) / ("ack",) / ("reset",) through two monitors, one by
+    check(Sample) (the general path), one by check_tick (the fast path where nothing can
+    trip), and assert the same reports, latches, sentences and track watch after every step."""
+    general, fast = LimitMonitor(fs), LimitMonitor(fs)
+    reports = []
+    for step in steps:
+        if step[0] == "check":
+            s = step[1]
+            a = general.check(s)
+            b = fast.check_tick(s.t, s.xi, s.q, s.xi_r, s.reference_epoch, s.home, s.flying, s.surfacing)
+            assert a == b, (s, a, b)
+            reports.append(a)
+        elif step[0] == "ack":
+            general.acknowledge()
+            fast.acknowledge()
+        else:
+            general.reset()
+            fast.reset()
+        assert (general.latched, general.holding, general.texts) == (fast.latched, fast.holding, fast.texts), step
+        assert vars(general.track) == vars(fast.track), step
+    return reports
+
+
+def test_the_fast_path_trips_like_the_general_path_across_depth_range_roll_and_growth():
+    """A scripted flight that reaches the track, dives past FS_DEPTH_MAX, leaves the range
+    fence, rolls past FS_ROLL_MAX, rises while a dive is commanded and lets ξ̃ grow, with
+    acknowledgements and a disarm: the same trips at the same steps, with the same texts."""
+    fs = dataclasses.replace(FS, depth_max=20.0, range_max=50.0)
+    steps, t = [], 0.0
+
+    def check(xi, xi_r, q=LEVEL, **kw):
+        nonlocal t
+        t += 0.1
+        steps.append(("check", sample(t=t, xi=xi, xi_r=xi_r, q=q, **kw)))
+
+    for k in range(110):                                   # on the track for the dwell
+        check((0.1 * k, 0.0, 10.0), (0.1 * k + 0.02, 0.0, 10.0))
+    for depth in (19.9, 20.0, 20.01, 21.0, 19.0):          # past FS_DEPTH_MAX and back
+        check((11.0, 0.0, depth), (11.0, 0.0, depth))
+    steps.append(("ack",))
+    for north in (49.0, 50.0, 50.5, 60.0, 10.0):           # out of the fence and back
+        check((north, 0.0, 10.0), (north, 0.0, 10.0))
+    steps.append(("ack",))
+    for roll_deg in (44.0, 45.0, 45.5, 90.0, 170.0, 30.0):  # past FS_ROLL_MAX and back
+        q = euler_to_quat(math.radians(roll_deg), 0.1, 0.2)
+        check((10.0, 0.0, 10.0), (10.0, 0.0, 10.0), q=q)
+    check((10.0, 0.0, 10.0), (10.0, 0.0, 10.0), q=euler_to_quat(math.radians(80.0), math.radians(70.0), 0.0))
+    steps.append(("ack",))
+    check((10.0, 0.0, 0.3), (10.0, 0.0, 3.0))               # shallow while diving
+    check((10.0, 0.0, 0.3), (10.0, 0.0, 3.0), flying=False)
+    check((10.0, 0.0, 0.3), (10.0, 0.0, 3.0))
+    steps.append(("reset",))
+    for k in range(110):                                    # the track again, then ξ̃ grows
+        check((0.1 * k, 0.0, 10.0), (0.1 * k + 0.02, 0.0, 10.0))
+    for y in (4.9, 5.0, 5.1, 7.0, 0.0):
+        check((11.0, y, 10.0), (11.0, 0.0, 10.0))
+    reports = _both_ways(steps, fs)
+    tripped = [(k, trip.limit) for k, r in enumerate(reports) for trip in r.trips]
+    assert [limit for _, limit in tripped] == [Limit.DEPTH, Limit.RANGE, Limit.LOSS_OF_CONTROL, Limit.DEPTH,
+                                               Limit.LOSS_OF_CONTROL], tripped
+    assert [k for k, _ in tripped] == [112, 117, 122, 127, 242], tripped
+    assert sum(1 for r in reports if r.ended) >= 3
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.one_of(
+    st.tuples(st.just("check"), st.floats(-70.0, 70.0), st.floats(-1.0, 25.0), st.floats(-1.0, 25.0),
+              st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5), st.booleans(), st.booleans(), st.booleans()),
+    st.just(("ack",)), st.just(("reset",))), min_size=1, max_size=60))
+def test_the_fast_path_agrees_with_the_general_path_on_random_ticks(events):
+    fs = dataclasses.replace(FS, depth_max=20.0, range_max=50.0, xi_dwell=0.2)
+    steps = []
+    for k, e in enumerate(events):
+        if e[0] != "check":
+            steps.append(e)
+            continue
+        _, north, depth, depth_r, roll, pitch, flying, surfacing, no_ref = e
+        s = sample(t=0.1 * k, xi=(north, 0.1 * k, depth), xi_r=None if no_ref else (north, 0.0, depth_r),
+                   q=euler_to_quat(roll, pitch, 0.0), flying=flying)
+        steps.append(("check", dataclasses.replace(s, surfacing=surfacing)))
+    _both_ways(steps, fs)
