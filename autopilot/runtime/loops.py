@@ -22,12 +22,14 @@ from autopilot.vehicle.supervisor import Supervisor
 
 _R = ROW.indices()
 """Where each quantity goes in a tick-log row (autopilot.runtime.tick_log.ROW)."""
-# ξ, ξ_r, q, V, Ω are adjacent in a row, and T, Γ, the saturation flags: each group is written by
-# one concatenate into the row's buffer instead of one assignment per field.
+# ξ, ξ_r, q, V, Ω, T, Γ and the saturation flags are adjacent in a row: they are written by one
+# concatenate into the row's buffer; the counters from `active` to the frame counters, by one tuple.
 assert (_R.xi.stop, _R.xi_r.stop, _R.q.stop, _R.V.stop) == (_R.xi_r.start, _R.q.start, _R.V.start, _R.Omega.start)
-assert (_R.thrust + 1, _R.torque.stop) == (_R.torque.start, _R.flags.start)
-_STATE = slice(_R.xi.start, _R.Omega.stop)
-_COMMAND = slice(_R.thrust, _R.flags.stop)
+assert (_R.Omega.stop, _R.thrust + 1, _R.torque.stop) == (_R.thrust, _R.torque.start, _R.flags.start)
+assert (_R.flags.stop, _R.active + 1, _R.failsafe + 1, _R.work_us + 1, _R.late_us + 1, _R.overruns + 1,
+        _R.missed + 1) == (_R.active, _R.failsafe, _R.work_us, _R.late_us, _R.overruns, _R.missed, _R.frames.start)
+_VALUES = slice(_R.xi.start, _R.flags.stop)
+_COUNTERS = slice(_R.active, _R.frames.stop)
 _NO_REFERENCE = np.full(3, np.nan)
 
 
@@ -41,6 +43,7 @@ class ControlLoops:
         self.log = log
         self._outer_time = 0.0
         self._work_start: float | None = None   # perf_counter at the start of this tick's work
+        self._thrust = np.zeros(1)               # T of the row being written, as an array for its concatenate
 
     def outer(self, tick: Tick) -> None:
         frame = self.link.frame
@@ -86,19 +89,17 @@ class ControlLoops:
     def _write_row(self, s, r: TickResult, now: float, deadline: float) -> None:
         row = self.log.row
         row[_R.t] = s.time_usec * 1e-6
-        np.concatenate((s.xi, r.reference.xi if r.reference is not None else _NO_REFERENCE, s.q, s.V, s.Omega),
-                       out=row[_STATE])
         command = r.command
-        np.concatenate(((command.thrust,), command.torque, command.flags), out=row[_COMMAND])
-        row[_R.active] = float(self.core.active)
-        row[_R.failsafe] = FAILSAFE_CODES[self.supervisor.failsafe_name]
+        thrust = self._thrust
+        thrust[0] = command.thrust
+        np.concatenate((s.xi, r.reference.xi if r.reference is not None else _NO_REFERENCE, s.q, s.V, s.Omega,
+                        thrust, command.torque, command.flags), out=row[_VALUES])
         overruns, missed = self.scheduler.counters(1)
-        # work is wall time on either clock: in lockstep the vehicle clock stands still meanwhile
-        row[_R.work_us] = (time.perf_counter() - self._work_start) * 1e6 if self._work_start is not None else 0.0
-        row[_R.late_us] = (now - deadline) * 1e6
-        row[_R.overruns] = overruns
-        row[_R.missed] = missed
         c = self.link.state_input.counters
-        row[_R.frames] = (c.lost, c.duplicate, c.out_of_order, c.invalid, c.future, self.link.malformed)
+        # work is wall time on either clock: in lockstep the vehicle clock stands still meanwhile
+        row[_COUNTERS] = (float(self.core.active), FAILSAFE_CODES[self.supervisor.failsafe_name],
+                          (time.perf_counter() - self._work_start) * 1e6 if self._work_start is not None else 0.0,
+                          (now - deadline) * 1e6, overruns, missed,
+                          c.lost, c.duplicate, c.out_of_order, c.invalid, c.future, self.link.malformed)
         row[_R.diag] = r.diag.values if r.diag is not None else np.nan
         self.log.commit()

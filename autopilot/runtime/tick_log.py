@@ -45,7 +45,8 @@ latched (4-6, autopilot.vehicle.limits), else 0 (docs/logs.md)."""
 
 
 class TickLogWriter:
-    """Appends rows; flushes every `flush_every` rows so a crash loses at most that many."""
+    """Appends rows; writes and flushes every `flush_every` rows so a crash loses at most that
+    many. The rows in between are kept in one preallocated block, so a row costs no write call."""
 
     def __init__(self, path: str | Path, meta: dict, flush_every: int = 100):
         self.path = Path(path)
@@ -53,23 +54,29 @@ class TickLogWriter:
         self._f = open(self.path, "wb")
         header = {"columns": [c for c, _ in COLUMNS], "units": [u for _, u in COLUMNS], "meta": meta}
         self._f.write(MAGIC + json.dumps(header).encode() + b"\n")
-        self._row = np.zeros(ROW.size, dtype="<f8")   # the file's layout: written as it is
+        self._block = np.zeros((flush_every, ROW.size), dtype="<f8")   # the file's layout: written as it is
+        self._rows = list(self._block)                                  # a view of each row, made once
+        self._row = self._rows[0]
         self._n = 0
         self._flush_every = flush_every
 
     @property
     def row(self) -> np.ndarray:
-        """The buffer of the next row (laid out by ROW), filled in place by the caller."""
+        """The buffer of the next row (laid out by ROW), filled in place by the caller: every
+        column, since it holds the row written `flush_every` rows before."""
         return self._row
 
     def commit(self) -> None:
-        self._f.write(self._row)
         self._n += 1
-        if self._n % self._flush_every == 0:
+        i = self._n % self._flush_every
+        if i == 0:
+            self._f.write(self._block)
             self._f.flush()
+        self._row = self._rows[i]
 
     def close(self) -> None:
         if not self._f.closed:
+            self._f.write(self._block[:self._n % self._flush_every])
             self._f.close()
 
 
