@@ -397,9 +397,11 @@ class Supervisor:
 
     def check_state_age(self) -> None:
         """Real time, before each inner tick: a state older than the stale timeout stops the output."""
+        if self.view.lockstep:
+            return               # stale state in lockstep is a gap in the vehicle's time stamps (on_state)
         age = self.view.state_age()
         fs = self.config.failsafes
-        if not self.view.lockstep and math.isfinite(age) and age > fs.stale_state_timeout:
+        if math.isfinite(age) and age > fs.stale_state_timeout:
             self.enter_failsafe(Failsafe.STALE_STATE, f"no fresh state for {age:.3f} s", long=age > fs.link_timeout)
 
     def check_link(self) -> bool:
