@@ -170,9 +170,11 @@ class _Loop:
             return LoopStats(self.name, self.period, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0)
         late, work = self._lateness[:n], self._work[:n]
         p50, p99 = np.percentile(late, [50, 99])
+        work_max = work.max()
+        # every percentile of equal values is that value: a lockstep loop's work (all 0) costs no sort
+        work_p99 = work_max if work.min() == work_max else np.percentile(work, 99)
         return LoopStats(self.name, self.period, self.ticks, self.overruns, self.missed,
-                         float(p50), float(p99), float(late.max()),
-                         float(np.percentile(work, 99)), float(work.max()))
+                         float(p50), float(p99), float(late.max()), float(work_p99), float(work_max))
 
 
 class _Scheduler:

@@ -8,6 +8,7 @@ import asyncio
 import math
 import time
 
+import numpy as np
 import pytest
 
 from autopilot.runtime.clock import LockstepClock, WallClock, Watchdog
@@ -278,3 +279,30 @@ def test_a_fused_pair_ticks_once_where_both_are_due_with_the_same_deadlines_and_
         assert fused.stats() == plain.stats() and plain.stats()[0].missed > 0
     with pytest.raises(ValueError, match="one after the other"):
         LockstepScheduler(LockstepClock()).fuse("outer", "inner", lambda *a: None)
+
+
+def _percentile_stats(loop) -> tuple[float, ...]:
+    """lateness p50, p99, max and work p99, max as np.percentile gives them on the rings."""
+    n = min(loop.ticks, len(loop._lateness))
+    late, work = loop._lateness[:n], loop._work[:n]
+    return (*np.percentile(late, [50, 99]), late.max(), np.percentile(work, 99), work.max())
+
+
+def test_stats_are_the_percentiles_of_the_rings_with_or_without_work():
+    """A lockstep loop's work ring is all zeros (stats skips its sort), a loaded real-time
+    loop's is not: both give np.percentile's figures exactly."""
+    lockstep = LockstepScheduler(LockstepClock())
+    lockstep.add("outer", 0.01, lambda t: None)
+    for n in range(3000):
+        lockstep.notify_state(n * 0.0035)
+    clock = SlowReadClock(0.7e-3)
+    realtime = RealTimeScheduler(clock, spin=0.0, timer=clock)
+    realtime.add("outer", 1 / 400, lambda t: realtime.stop() if t.index > 500 else t.index % 3 and clock.now())
+    asyncio.run(realtime.run(0.0))
+    for sched in (lockstep, realtime):
+        loop, stats = sched._loops[0], sched.stats()[0]
+        assert (stats.lateness_p50, stats.lateness_p99, stats.lateness_max, stats.work_p99, stats.work_max) == \
+            _percentile_stats(loop), sched
+    work = realtime._loops[0]._work[:realtime._loops[0].ticks]
+    assert lockstep.stats()[0].work_max == 0.0 and work.min() < work.max(), "both ways of stats are taken"
+    assert lockstep.stats()[0].lateness_p99 > 0.0 and realtime.stats()[0].lateness_max > 0.0
