@@ -264,6 +264,9 @@ def main(argv=None) -> int:
         return 0
     with tempfile.TemporaryDirectory(prefix="bench_autopilot_") as tmp:
         out = Path(tmp)
+        # a short flight first, not timed: on a cold numba cache its two processes compile every
+        # kernel, which a SCHED_FIFO autopilot pinned to one CPU cannot do within its 60 s start-up
+        lockstep_once("mavlink", 2.0, out)
         if not args.skip_lockstep:
             links = [name for name in args.links.split(",") if name]
             if unknown := set(links) - set(LINKS):
