@@ -251,12 +251,6 @@ def row3(M, i):
 
 
 @njit(cache=True)
-def col3(M, j):
-    """Column j of a 3×3 matrix (R e_{j+1}: M[:, j] without a view)."""
-    return vec3(M[0, j], M[1, j], M[2, j])
-
-
-@njit(cache=True)
 def rot(R, v):
     """R v of a 3×3 matrix, each row summed from 0.0 left to right as geometry.mat_vec."""
     return vec3(0.0 + R[0, 0] * v[0] + R[0, 1] * v[1] + R[0, 2] * v[2],

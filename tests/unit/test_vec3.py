@@ -14,7 +14,7 @@ from hypothesis.extra.numpy import arrays
 from numba import njit
 
 from autopilot import geometry
-from autopilot.vec3 import (add_x, as_vec3, col3, finite3, load3, rot, rot_t, row3, store3, to_array, vcross,
+from autopilot.vec3 import (add_x, as_vec3, finite3, load3, rot, rot_t, row3, store3, to_array, vcross,
                             vdot, vec3, vnorm)
 
 pytestmark = pytest.mark.unit
@@ -160,21 +160,20 @@ def test_load_store_and_add_x():
 def _helpers(a, b, M):
     x, y = as_vec3(a), as_vec3(b)
     return (vdot(x, y), to_array(vcross(x, y)), vnorm(x), to_array(rot(M, x)), to_array(rot_t(M, x)),
-            to_array(row3(M, 1)), to_array(col3(M, 2)), finite3(x))
+            to_array(row3(M, 1)), finite3(x))
 
 
 @settle
 @given(arrays(np.float64, 3, elements=finite), arrays(np.float64, 3, elements=finite),
        arrays(np.float64, (3, 3), elements=finite))
 def test_helpers_equal_geometrys_array_helpers_bit_for_bit(a, b, M):
-    d, c, n, Mv, Mtv, r, col, ok = _helpers(a, b, M)
+    d, c, n, Mv, Mtv, r, ok = _helpers(a, b, M)
     same_bits(d, geometry.dot3(a, b))
     same_bits(c, geometry.cross(a, b))
     same_bits(n, geometry.norm(a))
     same_bits(Mv, geometry.mat_vec(M, a))
     same_bits(Mtv, geometry.mat_t_vec(M, a))
     same_bits(r, M[1, :])
-    same_bits(col, M[:, 2])
     assert ok
 
 
