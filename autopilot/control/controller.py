@@ -303,21 +303,17 @@ def _unpack(P):
 @njit(cache=True)
 def _tick(P, A, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
     """Outer and inner loop at one rate in one compiled call (TrackingController.step)."""
-    model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = _unpack(P)
-    I, I_dot, u, I_Omega, f_filt, f_primed, J = _unpack_state(S)
-    T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(
-        model, gains, integ, limits, deriv.f_p_dot, deriv.tau, simple, use_integral, join, guard,
-        I, I_dot, u, f_filt, f_primed, J, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
-    T, Gamma, flags, I_Omega_next, act = _inner(model, inner, limits, A, I_Omega, R, as_vec3(V), as_vec3(Omega),
-                                                T_cmd, Omega_d, Omega_d_dot, dt, diag)
-    S_next = _pack_state(I_next, I_dot_next, u_next, I_Omega_next, f_filt, True, J_next)
-    finite = math.isfinite(T) and finite3(Gamma)
+    T_cmd, Omega_d, Omega_d_dot, S_outer, diag = _outer_step(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt)
+    T, Gamma, flags, S_next, finite, act = _inner_step(P, A, S_outer, R, V, Omega, T_cmd, Omega_d, Omega_d_dot,
+                                                       dt, diag)
     return T, to_array(Gamma), flags_array(flags), S_next, diag, finite, act
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _outer_step(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
-    """The outer loop on a packed state: T, Ω_d, Ω̇_d (Vec3), the next state (I_Ω̃ as it was), diag."""
+    """The outer loop on a packed state: T, Ω_d, Ω̇_d (Vec3), the next state (I_Ω̃ as it was), diag.
+    A call, not inlined: `_tick`, `_outer_packed` and `outer_inner_into` share one compiled
+    copy of the law (inlined in each, it was compiled three times: ~40 s more of a cold start)."""
     model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = _unpack(P)
     I, I_dot, u, I_Omega, f_filt, f_primed, J = _unpack_state(S)
     T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(
@@ -327,13 +323,13 @@ def _outer_step(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
     return T_cmd, Omega_d, Omega_d_dot, S_next, diag
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _inner_step(P, A, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
-    """The inner loop on a packed state: T, Γ (Vec3), flags (4-tuple), the next state, finite, actuators."""
+    """The inner loop on a packed state: T, Γ (Vec3), flags (4-tuple), the next state, finite,
+    actuators. Ω_d and Ω̇_d are Vec3 from every caller, so it is compiled once (as `_outer_step`)."""
     model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = _unpack(P)
     T, Gamma, flags, I_Omega_next, act = _inner(model, inner, limits, A, load3(S, _SO.I_Omega), R, as_vec3(V),
-                                                as_vec3(Omega), T_cmd, as_vec3(Omega_d), as_vec3(Omega_d_dot),
-                                                dt, diag)
+                                                as_vec3(Omega), T_cmd, Omega_d, Omega_d_dot, dt, diag)
     S_next = S.copy()
     store3(S_next, _SO.I_Omega, I_Omega_next)
     finite = math.isfinite(T) and finite3(Gamma)
@@ -348,8 +344,8 @@ def _outer_packed(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
 
 @njit(cache=True)
 def _inner_packed(P, A, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt, diag):
-    T, Gamma, flags, S_next, finite, act = _inner_step(P, A, S, R, V, Omega, T_cmd, Omega_d, Omega_d_dot, dt,
-                                                       diag)
+    T, Gamma, flags, S_next, finite, act = _inner_step(P, A, S, R, V, Omega, T_cmd, as_vec3(Omega_d),
+                                                       as_vec3(Omega_d_dot), dt, diag)
     return T, to_array(Gamma), flags_array(flags), S_next, finite, act
 
 
