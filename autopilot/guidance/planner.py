@@ -17,7 +17,6 @@ import functools
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 from autopilot.guidance.envelope import Envelope
 from autopilot.guidance.path import DepthProfile, HorizontalPath, PathReference, Segment, SpeedProfile, wrap
@@ -127,6 +126,8 @@ def _solve_leg(x, y, psi, kappa, goal, env: Envelope):
             elif math.isnan(gb) or abs(gb) > 1.0 or ga * gb > 0.0:
                 continue
             else:                                         # the bearing is crossed in [a, b]
+                from scipy.optimize import brentq         # here: scipy.optimize is ~0.5 s of every process start
+
                 p = brentq(g, a, b, xtol=1e-13)
             pieces = make(p)
             ex, ey, epsi, L = _end_pose(x, y, psi, pieces)
