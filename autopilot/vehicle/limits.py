@@ -36,7 +36,6 @@ import numpy as np
 
 from autopilot.config import Failsafes
 from autopilot.config.schema import PARAM
-from autopilot.geometry import quat_to_euler
 
 ROLL_PITCH_LIMIT = math.radians(60.0)
 """Roll (ZYX Euler φ) loses its meaning as the body axis nears the vertical (θ → ±90°, where a
@@ -77,11 +76,6 @@ class Sample:
     surfacing: bool = False        # SURFACE flies: shallow is where it goes, never a dive
 
 
-_ROLL_MARGIN = 1e-9
-"""rad: check_tick's fast path leaves a roll this close to FS_ROLL_MAX to breaches(), whose
-quat_to_euler may differ from the scalar formula in the last bits."""
-
-
 @dataclass(frozen=True)
 class Trip:
     limit: Limit
@@ -95,7 +89,7 @@ class Report:
 
 
 _NOTHING = Report()
-"""The report of a tick that changes nothing (check_tick's fast path; a Report is immutable)."""
+"""The report of a tick that changes nothing (check_tick; a Report is immutable)."""
 
 
 class TrackWatch:
@@ -133,29 +127,47 @@ class TrackWatch:
         return err - self.least
 
 
-def breaches(s: Sample, fs: Failsafes, growth: float | None) -> dict[Limit, str]:
-    """The limits breached by sample `s` (with their sentences); `growth` from TrackWatch."""
+def _roll(w: float, x: float, y: float, z: float) -> float:
+    """ZYX roll of the quaternion (w, x, y, z): rot_to_euler(quat_to_rot(q))'s, the same
+    operations in the same order over Python floats, with no 3×3 matrix made."""
+    return math.atan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+
+
+def _pitch(w: float, x: float, y: float, z: float) -> float:
+    """ZYX pitch, as `_roll`."""
+    return -math.asin(max(-1.0, min(1.0, 2.0 * (x * z - w * y))))
+
+
+def _breached(fs: Failsafes, xi: np.ndarray, q: np.ndarray, xi_r: np.ndarray | None, home: np.ndarray | None,
+              surfacing: bool, growth: float | None) -> dict[Limit, str]:
+    """`breaches` over the tick's arrays: scalar tests, and a sentence only for a limit breached."""
     out: dict[Limit, str] = {}
-    depth = float(s.xi[2])
+    depth = float(xi[2])
     if fs.depth_max > 0 and depth > fs.depth_max:
         out[Limit.DEPTH] = f"{depth:.2f} m deep, beyond {_mav('depth_max')} {fs.depth_max:g} m"
-    elif (fs.depth_min > 0 and s.xi_r is not None and not s.surfacing and depth < fs.depth_min
-          and s.xi_r[2] > fs.depth_min + fs.dive_margin):
-        out[Limit.DEPTH] = (f"{depth:.2f} m deep while diving to {float(s.xi_r[2]):.2f} m, above "
+    elif (fs.depth_min > 0 and xi_r is not None and not surfacing and depth < fs.depth_min
+          and xi_r[2] > fs.depth_min + fs.dive_margin):
+        out[Limit.DEPTH] = (f"{depth:.2f} m deep while diving to {float(xi_r[2]):.2f} m, above "
                             f"{_mav('depth_min')} {fs.depth_min:g} m")
-    if fs.range_max > 0 and s.home is not None:
-        distance = math.hypot(float(s.xi[0] - s.home[0]), float(s.xi[1] - s.home[1]))
+    if fs.range_max > 0 and home is not None:
+        distance = math.hypot(float(xi[0] - home[0]), float(xi[1] - home[1]))
         if distance > fs.range_max:
             out[Limit.RANGE] = f"{distance:.1f} m from home, beyond {_mav('range_max')} {fs.range_max:g} m"
-    roll, pitch, _ = quat_to_euler(s.q)
-    if fs.roll_max > 0 and abs(pitch) < ROLL_PITCH_LIMIT and abs(roll) > fs.roll_max:
+    wxyz = q.tolist() if fs.roll_max > 0 else None
+    roll = _roll(*wxyz) if wxyz else 0.0
+    if wxyz and abs(roll) > fs.roll_max and abs(_pitch(*wxyz)) < ROLL_PITCH_LIMIT:
         out[Limit.LOSS_OF_CONTROL] = (f"roll {math.degrees(roll):.1f} deg, beyond {_mav('roll_max_deg')} "
                                       f"{math.degrees(fs.roll_max):g} deg")
     elif fs.xi_growth > 0 and growth is not None and growth > fs.xi_growth:
-        err = _distance(s.xi, s.xi_r)
+        err = _distance(xi, xi_r)
         out[Limit.LOSS_OF_CONTROL] = (f"tracking error {err:.2f} m, {growth:.2f} m above its least since the track "
                                       f"was reached, beyond {_mav('xi_growth')} {fs.xi_growth:g} m")
     return out
+
+
+def breaches(s: Sample, fs: Failsafes, growth: float | None) -> dict[Limit, str]:
+    """The limits breached by sample `s` (with their sentences); `growth` from TrackWatch."""
+    return _breached(fs, s.xi, s.q, s.xi_r, s.home, s.surfacing, growth)
 
 
 @dataclass
@@ -183,28 +195,16 @@ class LimitMonitor:
 
     def check_tick(self, t: float, xi: np.ndarray, q: np.ndarray, xi_r: np.ndarray | None, reference_epoch: int,
                    home: np.ndarray | None, flying: bool, surfacing: bool = False) -> Report:
-        """`check(Sample(t, xi, ...))` with the same result and the same state afterwards, for
-        every control tick: while nothing is tripped or breached and scalar tests show that no
-        limit can be breached (roll with a margin, so a rounding difference from
-        quat_to_euler never decides), no Sample, no Euler angles, no sentences are made."""
+        """`check(Sample(t, xi, ...))`, for every control tick without making the Sample: the
+        same limits decide, and a tick that breaches nothing while every limit is at rest
+        changes nothing, so it returns at once."""
         fs = self.failsafes
         err = _distance(xi, xi_r) if xi_r is not None and flying else None
         growth = self.track.update(t, err, reference_epoch, fs)
-        if self._quiet:
-            depth = float(xi[2])
-            if not ((fs.depth_max > 0 and depth > fs.depth_max)
-                    or (fs.depth_min > 0 and xi_r is not None and not surfacing and depth < fs.depth_min
-                        and xi_r[2] > fs.depth_min + fs.dive_margin)
-                    or (fs.range_max > 0 and home is not None
-                        and math.hypot(float(xi[0] - home[0]), float(xi[1] - home[1])) > fs.range_max)
-                    or (fs.xi_growth > 0 and growth is not None and growth > fs.xi_growth)):
-                if fs.roll_max <= 0:
-                    return _NOTHING
-                w, x, y, z = q.tolist()
-                if abs(math.atan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))) < fs.roll_max - _ROLL_MARGIN:
-                    return _NOTHING
-        s = Sample(t, xi, q, xi_r, reference_epoch, home, flying, surfacing)
-        return self._latch(breaches(s, fs, growth), flying)
+        now = _breached(fs, xi, q, xi_r, home, surfacing, growth)
+        if not now and self._quiet:
+            return _NOTHING
+        return self._latch(now, flying)
 
     def _latch(self, now: dict[Limit, str], flying: bool) -> Report:
         """Apply the latching rules (module doc) to the limits breached `now`."""
@@ -227,7 +227,7 @@ class LimitMonitor:
 
     def _settled(self) -> None:
         """Note whether every limit is at rest (not tripped, not breached): then a tick that
-        breaches nothing changes nothing, which check_tick's fast path relies on."""
+        breaches nothing changes nothing, which check_tick relies on."""
         self._quiet = not any(st.tripped or st.breached for st in self._state.values())
 
     def acknowledge(self) -> None:

@@ -12,8 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot.config import load_autopilot_config
-from autopilot.geometry import euler_to_quat
-from autopilot.vehicle.limits import ROLL_PITCH_LIMIT, Limit, LimitMonitor, Sample, TrackWatch, breaches
+from autopilot.geometry import euler_to_quat, quat_to_euler
+from autopilot.vehicle.limits import ROLL_PITCH_LIMIT, Limit, LimitMonitor, Sample, TrackWatch, _pitch, _roll, breaches
 
 FS = load_autopilot_config().failsafes
 LEVEL = euler_to_quat(0.0, 0.0, 0.0)
@@ -200,8 +200,9 @@ def test_one_trip_per_breach_whatever_the_acknowledgements(events):
 
 def _both_ways(steps, fs=FS):
     """Run `steps` ("check", Sample) / ("ack",) / ("reset",) through two monitors, one by
-    check(Sample) (the general path), one by check_tick (the fast path where nothing can
-    trip), and assert the same reports, latches, sentences and track watch after every step."""
+    check(Sample), one by check_tick (the control loop's, which makes no Sample and returns at
+    once when nothing can change), and assert the same reports, latches, sentences and track
+    watch after every step."""
     general, fast = LimitMonitor(fs), LimitMonitor(fs)
     reports = []
     for step in steps:
@@ -222,7 +223,7 @@ def _both_ways(steps, fs=FS):
     return reports
 
 
-def test_the_fast_path_trips_like_the_general_path_across_depth_range_roll_and_growth():
+def test_check_tick_trips_like_check_across_depth_range_roll_and_growth():
     """A scripted flight that reaches the track, dives past FS_DEPTH_MAX, leaves the range
     fence, rolls past FS_ROLL_MAX, rises while a dive is commanded and lets ξ̃ grow, with
     acknowledgements and a disarm: the same trips at the same steps, with the same texts."""
@@ -268,7 +269,7 @@ def test_the_fast_path_trips_like_the_general_path_across_depth_range_roll_and_g
     st.tuples(st.just("check"), st.floats(-70.0, 70.0), st.floats(-1.0, 25.0), st.floats(-1.0, 25.0),
               st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5), st.booleans(), st.booleans(), st.booleans()),
     st.just(("ack",)), st.just(("reset",))), min_size=1, max_size=60))
-def test_the_fast_path_agrees_with_the_general_path_on_random_ticks(events):
+def test_check_tick_agrees_with_check_on_random_ticks(events):
     fs = dataclasses.replace(FS, depth_max=20.0, range_max=50.0, xi_dwell=0.2)
     steps = []
     for k, e in enumerate(events):
@@ -280,3 +281,13 @@ def test_the_fast_path_agrees_with_the_general_path_on_random_ticks(events):
                    q=euler_to_quat(roll, pitch, 0.0), flying=flying)
         steps.append(("check", dataclasses.replace(s, surfacing=surfacing)))
     _both_ways(steps, fs)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.tuples(*[st.floats(-1.0, 1.0)] * 4).filter(lambda v: sum(c * c for c in v) > 1e-6))
+def test_roll_and_pitch_are_quat_to_euler_s_bit_for_bit(v):
+    """The limits read roll and pitch from the quaternion without a rotation matrix; they are
+    the displayed Euler angles exactly, so a sentence and a trip agree with the telemetry."""
+    q = np.array(v) / math.sqrt(sum(c * c for c in v))
+    roll, pitch, _ = quat_to_euler(q)
+    assert (_roll(*q), _pitch(*q)) == (roll, pitch)
