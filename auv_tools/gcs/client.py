@@ -13,6 +13,7 @@ The default connection, udpin:127.0.0.1:14550, listens where the autopilot's def
 from __future__ import annotations
 
 import math
+import socket
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -30,6 +31,7 @@ MISSION_TYPE = mavlink2.MAV_MISSION_TYPE_MISSION
 PARAM_REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
 STATUSTEXT_CHUNK = 50                # characters of STATUSTEXT.text
 QUIET_WAIT = 0.3                     # s of waiting for the vehicle before a spinner is worth showing
+RECV_BUFFER = 4 * 1024 * 1024        # bytes asked for a UDP link's receive buffer (see GcsClient)
 
 Progress = Callable[[int, int], None]     # (done, total)
 
@@ -182,6 +184,13 @@ class GcsClient:
             raise LinkError(f"cannot open {url}: {reason}") from None
         except Exception as exc:                     # pymavlink raises bare ones for bad URLs
             raise LinkError(f"cannot open {url}: {exc}") from None
+        port = getattr(self.conn, "port", None)
+        if isinstance(port, socket.socket) and port.type == socket.SOCK_DGRAM:
+            # A vehicle in lockstep faster than real time streams its telemetry on its own clock:
+            # at x20 some 2000 datagrams a wall second, which the default 208 KiB buffer holds
+            # for ~0.1 s. A command process starved that long lost what came next, a one-off
+            # MISSION_ITEM_REACHED with it. The kernel caps the size at net.core.rmem_max.
+            port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECV_BUFFER)
         self.conn.mav = mavlink2.MAVLink(self.conn, srcSystem=source_system, srcComponent=source_component)
         self.conn.mav.robust_parsing = True
         self.mav = self.conn.mav

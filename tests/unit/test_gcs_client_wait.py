@@ -107,3 +107,31 @@ def test_a_wait_shorter_than_the_quiet_wait_never_makes_a_spinner(client_port):
     with pytest.raises(GcsTimeout, match=r"within 0\.1 s"):
         client.wait_heartbeat(0.1, while_slow=spinner)
     assert spinner.made == 0
+
+
+def test_a_udp_link_holds_a_burst_of_telemetry_while_the_command_is_not_reading(client_port):
+    """A lockstep vehicle at x20 streams ~2000 datagrams a wall second: a command process
+    starved for a moment must still find the one-off MISSION_ITEM_REACHED behind 3000 of them
+    (the default 208 KiB buffer holds ~270, and this one was lost that way once)."""
+    client, port = client_port
+    try:
+        with open("/proc/sys/net/core/rmem_max") as f:
+            rmem_max = int(f.read())
+    except OSError:
+        pytest.skip("no /proc/sys/net/core/rmem_max: not Linux")
+    granted = client.conn.port.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    assert granted >= min(client_module.RECV_BUFFER, rmem_max), (granted, rmem_max)   # Linux reports 2 × granted
+    if rmem_max < client_module.RECV_BUFFER:
+        pytest.skip(f"net.core.rmem_max is {rmem_max} B here: the kernel caps the buffer below a burst's")
+    vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    try:
+        vehicle.mav.heartbeat_send(mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_GENERIC, 0, 0, 0)
+        for k in range(3000):
+            vehicle.mav.attitude_send(k, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        vehicle.mav.mission_item_reached_send(7)
+        deadline = time.monotonic() + 10.0
+        while 7 not in client.telemetry.reached and time.monotonic() < deadline:
+            client.poll(0.5)
+    finally:
+        vehicle.close()
+    assert client.telemetry.reached == [7], "the MISSION_ITEM_REACHED behind the burst was lost"
