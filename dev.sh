@@ -19,9 +19,13 @@ if [ ! -f "$stamp" ]; then
   rm -f "$venv"/.installed-*
   touch "$stamp"
 fi
-# Test files run in parallel, one worker per core up to 4, a file's tests on one worker (their
-# shared processes and fixtures stay together); `-n 0` after the command runs them serially.
-parallel="-n auto --maxprocesses 4 --dist loadfile"
+# Test files run in parallel, a file's tests on one worker (their shared processes and fixtures
+# stay together), one worker more than the cores, up to 4: SITL tests spend part of their time
+# waiting on real-time flights and wall-clock timeouts, which the extra worker fills (on 2 cores:
+# 7 min 14 s against 8 min 44 s with two). `-n 0` after the command runs them serially.
+cores="$(nproc 2>/dev/null || echo 2)"
+workers=$(( cores + 1 < 4 ? cores + 1 : 4 ))
+parallel="-n $workers --dist loadfile"
 cmd="${1:-demo}"
 shift || true
 case "$cmd" in

@@ -92,7 +92,12 @@ def test_a_ground_station_pairing_by_stamp_sees_the_autopilots_own_error(tmp_pat
     span_s = (stamps[-1] - stamps[0]) * 1e-3
     assert stamps == sorted(stamps), "time_boot_ms never goes back within one vehicle epoch"
     if speed is None:
-        assert span_s > 3 * 8.0, f"time_boot_ms should advance by the simulated time (fast lockstep): {span_s:.1f} s in 8 s"
+        # against the wall time the stamps came in over, not the 8 s window: how fast lockstep runs
+        # (and how much of the window start-up takes) is the machine's load, not the time base
+        positions = seen["LOCAL_POSITION_NED"]
+        wall_s = positions[-1]._timestamp - positions[0]._timestamp
+        assert span_s > 2.0 * wall_s, (f"time_boot_ms should advance by the simulated time, faster than the wall "
+                                       f"clock in a fast lockstep: {span_s:.1f} s of stamps over {wall_s:.1f} s")
     else:
         assert abs(span_s - (len(stamps) - 1) / 5.0) < 0.5, f"5 Hz of vehicle time: {len(stamps)} over {span_s:.1f} s"
 
