@@ -59,6 +59,14 @@ class SimulatedVehicle:
         """Whether the state is still a number (a diverged run is not)."""
         return math.isfinite(self.x.sum())
 
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) what a period runs, on a throwaway copy of the
+        state, before the clock starts. Otherwise the first step after the first published
+        state does it: 6 s on a cold cache (a first run after an install or an edit), long
+        enough for the autopilot's stale-state and link-loss failsafes; 12 ms on a warm one."""
+        self.model.advance(self.x.copy(), self.zero_input(), self.current(), self.dt, self.n_sub)
+        self.model.body_velocity(self.x, self.current())
+
     def current(self) -> np.ndarray:
         """v_f (m/s, NED) at the start of the present period."""
         return np.asarray(self.scenario.current.velocity_at(self.time_usec * 1e-6), dtype=float)

@@ -95,6 +95,7 @@ class Sitl:
 
     # -- loops --------------------------------------------------------------------------
     def run(self, stop: Callable[[], bool]) -> SitlStats:
+        self.vehicle.warm_up()
         wall0 = time.monotonic()
         try:
             if self.config.lockstep:
