@@ -313,7 +313,7 @@ def _tick(P, A, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
 def _outer_step(P, S, xi, R, V, Omega, xi_r, v_r, a_r, j_r, dt):
     """The outer loop on a packed state: T, Ω_d, Ω̇_d (Vec3), the next state (I_Ω̃ as it was), diag.
     A call, not inlined: `_tick`, `_outer_packed` and `outer_inner_into` share one compiled
-    copy of the law (inlined in each, it was compiled three times: ~40 s more of a cold start)."""
+    copy of the law (inlined in each, it was compiled three times: 17 s more of a cold start)."""
     model, gains, integ, inner, limits, deriv, join, guard, simple, use_integral = _unpack(P)
     I, I_dot, u, I_Omega, f_filt, f_primed, J = _unpack_state(S)
     T_cmd, Omega_d, Omega_d_dot, I_next, I_dot_next, u_next, f_filt, J_next, diag = _outer(

@@ -153,12 +153,13 @@ def _breached(fs: Failsafes, xi: np.ndarray, q: np.ndarray, xi_r: np.ndarray | N
         distance = math.hypot(float(xi[0] - home[0]), float(xi[1] - home[1]))
         if distance > fs.range_max:
             out[Limit.RANGE] = f"{distance:.1f} m from home, beyond {_mav('range_max')} {fs.range_max:g} m"
-    wxyz = q.tolist() if fs.roll_max > 0 else None
-    roll = _roll(*wxyz) if wxyz else 0.0
-    if wxyz and abs(roll) > fs.roll_max and abs(_pitch(*wxyz)) < ROLL_PITCH_LIMIT:
-        out[Limit.LOSS_OF_CONTROL] = (f"roll {math.degrees(roll):.1f} deg, beyond {_mav('roll_max_deg')} "
-                                      f"{math.degrees(fs.roll_max):g} deg")
-    elif fs.xi_growth > 0 and growth is not None and growth > fs.xi_growth:
+    if fs.roll_max > 0:
+        w, x, y, z = q.tolist()
+        roll = _roll(w, x, y, z)
+        if abs(roll) > fs.roll_max and abs(_pitch(w, x, y, z)) < ROLL_PITCH_LIMIT:
+            out[Limit.LOSS_OF_CONTROL] = (f"roll {math.degrees(roll):.1f} deg, beyond {_mav('roll_max_deg')} "
+                                          f"{math.degrees(fs.roll_max):g} deg")
+    if Limit.LOSS_OF_CONTROL not in out and fs.xi_growth > 0 and growth is not None and growth > fs.xi_growth:
         err = _distance(xi, xi_r)
         out[Limit.LOSS_OF_CONTROL] = (f"tracking error {err:.2f} m, {growth:.2f} m above its least since the track "
                                       f"was reached, beyond {_mav('xi_growth')} {fs.xi_growth:g} m")
