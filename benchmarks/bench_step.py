@@ -69,6 +69,33 @@ class Timers:
             self.blocks[name].append(self.total[name] / steps * 1e6)
             self.total[name] = 0.0
 
+    def span(self, name: str, start_obj, start_attr: str, end_obj, end_attr: str) -> None:
+        """Time from the start of each call of start_obj.start_attr to the end of the first call of
+        end_obj.end_attr inside it (both wrapped on top of any timer already there)."""
+        start_inner, end_inner = getattr(start_obj, start_attr), getattr(end_obj, end_attr)
+        total = self.total
+        clock = time.perf_counter
+        began: list[float | None] = [None]
+        self.order.append(name)
+
+        def start(*args, **kwargs):
+            began[0] = clock()
+            try:
+                return start_inner(*args, **kwargs)
+            finally:
+                began[0] = None
+
+        def end(*args, **kwargs):
+            try:
+                return end_inner(*args, **kwargs)
+            finally:
+                if began[0] is not None:
+                    total[name] += clock() - began[0]
+                    began[0] = None
+
+        setattr(start_obj, start_attr, start)
+        setattr(end_obj, end_attr, end)
+
     def medians(self) -> dict[str, float]:
         return {name: min(self.blocks[name]) for name in self.order}
 
@@ -151,6 +178,8 @@ def autopilot_parts(timers: Timers, pair: Pair) -> None:
             timed = timers.wrap(name, obj, attr)
             if attr == "notify_state" and link.on_lockstep is not None:
                 link.on_lockstep = timed
+    timers.span("autopilot: receive → answer sent (critical path: poll start → transport send returns)",
+                link, "poll", link.transport, "send")
 
 
 def simulator_parts(timers: Timers, pair: Pair) -> None:
