@@ -149,10 +149,13 @@ def autopilot_parts(timers: Timers, pair: Pair) -> None:
     app, link = pair.app, pair.app.link
     core_module = sys.modules[type(app.core).__module__]
     state_input_module = sys.modules[type(link.state_input).__module__]
+    conn, codec = getattr(link.transport, "_conn", None), getattr(link.transport, "_mav", None)   # MAVLink's
     candidates = [
         ("autopilot: whole poll (read → answer → log row)", link, "poll"),
         ("autopilot: transport recv (read + decode)", link.transport, "recv"),
         ("autopilot:   read + parse", link.transport, "_read_available"),
+        ("autopilot:     socket read (pymavlink recv; the last one finds nothing)", conn, "recv"),
+        ("autopilot:     parse (pymavlink parse_char, the frame's CRC)", codec, "parse_char"),
         ("autopilot:   decode", link.transport, "_decode"),
         ("autopilot: validate (StateInput.classify)", link.state_input, "classify"),
         ("autopilot: supervisor.on_state", app.supervisor, "on_state"),
@@ -171,6 +174,7 @@ def autopilot_parts(timers: Timers, pair: Pair) -> None:
         ("autopilot: supervisor.after_tick (limits)", app.supervisor, "after_tick"),
         ("autopilot: transport send (encode + send)", link.transport, "send"),
         ("autopilot:   encode", link.transport, "encode_actuators"),
+        ("autopilot:   socket write (pymavlink write)", conn, "write"),
         ("autopilot: log row", app.loops, "_write_row"),
     ]
     for name, obj, attr in candidates:
