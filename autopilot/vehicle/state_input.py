@@ -61,9 +61,15 @@ def checked_state(xi, q, V, Omega):
     return True, False, q
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
 def _f64(v) -> np.ndarray:
-    """A frame's vector as the float64 array checked_state takes (the transports' already are)."""
-    return v if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=np.float64)
+    """A frame's vector as the float64 array checked_state takes (the transports' already are).
+    The dtype is compared with the dtype object: `== np.float64` converts the type to a dtype
+    at every call; a float64 dtype that is not this object goes through asarray, which returns
+    the array as it is."""
+    return v if type(v) is np.ndarray and v.dtype is _FLOAT64 else np.asarray(v, dtype=np.float64)
 
 
 class Verdict(enum.Enum):
