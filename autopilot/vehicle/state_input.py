@@ -67,8 +67,8 @@ _FLOAT64 = np.dtype(np.float64)
 def _f64(v) -> np.ndarray:
     """A frame's vector as the float64 array checked_state takes (the transports' already are).
     The dtype is compared with the dtype object: `== np.float64` converts the type to a dtype
-    at every call; a float64 dtype that is not this object goes through asarray, which returns
-    the array as it is."""
+    at every call; an equal dtype that is not this object (one with metadata) goes through
+    asarray, to the same values."""
     return v if type(v) is np.ndarray and v.dtype is _FLOAT64 else np.asarray(v, dtype=np.float64)
 
 
