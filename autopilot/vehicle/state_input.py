@@ -65,11 +65,17 @@ _FLOAT64 = np.dtype(np.float64)
 
 
 def _f64(v) -> np.ndarray:
-    """A frame's vector as the float64 array checked_state takes (the transports' already are).
-    The dtype is compared with the dtype object: `== np.float64` converts the type to a dtype
-    at every call; an equal dtype that is not this object (one with metadata) goes through
-    asarray, to the same values."""
-    return v if type(v) is np.ndarray and v.dtype is _FLOAT64 else np.asarray(v, dtype=np.float64)
+    """A frame's vector as the contiguous, writeable float64 array checked_state is compiled for
+    (the transports' already are). Anything else is copied to one, so no other array type ever
+    reaches the kernel: a strided or read-only view would compile a second version of it
+    mid-flight, seconds of a stalled loop. The dtype is compared with the dtype object:
+    `== np.float64` converts the type to a dtype at every call; an equal dtype that is not this
+    object (one with metadata) is copied too, to the same values."""
+    if type(v) is np.ndarray and v.dtype is _FLOAT64:
+        flags = v.flags
+        if flags.c_contiguous and flags.writeable:
+            return v
+    return np.array(v, dtype=np.float64)
 
 
 class Verdict(enum.Enum):
