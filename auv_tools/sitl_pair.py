@@ -42,6 +42,7 @@ REPO = Path(__file__).resolve().parent.parent
 DEFAULT_MISSION = REPO / "config" / "missions" / "paper_circle.toml"
 SIM_BANNER = "auv-sim: vehicle"
 AUTOPILOT_UP = "autopilot up:"
+WARMING_UP = "loading the control kernels"     # autopilot.runtime.app.WARMING_UP, without importing it
 LAYOUTS = ("autopilot-listens", "sim-listens")
 
 
@@ -268,11 +269,14 @@ class Flight:
     t >= duration, then stops the autopilot first (so its log ends with flown rows, not a
     stale-state failsafe) and the simulator after it."""
 
-    def __init__(self, spec: FlightSpec, ready_timeout: float = 60.0):
+    def __init__(self, spec: FlightSpec, ready_timeout: float = 60.0, compile_timeout: float = 900.0):
+        """`ready_timeout`: s for each process to come up; the autopilot's kernels, once it says
+        it is loading them, get `compile_timeout` more (a cold numba cache: minutes)."""
         self.spec = spec
         self.port = spec.port or free_port(spec.transport)
         self.sim_url, self.autopilot_url = link_urls(spec.transport, self.port, spec.layout)
         self.ready_timeout = ready_timeout
+        self.compile_timeout = compile_timeout
         self.sim: Child | None = None
         self.autopilot: Child | None = None
         self.sims: list[Child] = []          # every simulator started (restarts included)
@@ -290,8 +294,13 @@ class Flight:
     # -- starting --------------------------------------------------------------------------
     def start_autopilot(self) -> Child:
         self.autopilot = Child("auv-autopilot", autopilot_argv(self.spec, self.autopilot_url, self.state_dir))
-        if self.autopilot.wait_line(lambda s, line: AUTOPILOT_UP in line, self.ready_timeout) is None:
-            raise self.autopilot.failure(f"did not report '{AUTOPILOT_UP}' within {self.ready_timeout:g} s")
+        seen = self.autopilot.wait_line(lambda s, line: AUTOPILOT_UP in line or WARMING_UP in line,
+                                        self.ready_timeout)
+        if seen is not None and AUTOPILOT_UP not in seen[1]:
+            seen = self.autopilot.wait_line(lambda s, line: AUTOPILOT_UP in line, self.compile_timeout)
+        if seen is None:
+            raise self.autopilot.failure(f"did not report '{AUTOPILOT_UP}' within {self.ready_timeout:g} s "
+                                         f"(or {self.compile_timeout:g} s more while loading its kernels)")
         return self.autopilot
 
     def start_sim(self) -> Child:

@@ -62,6 +62,10 @@ SILENT_POLL_AFTER = 0.2       # s wall without a frame after which housekeeping 
 ZERO_PERIOD = 0.1             # s wall between zero frames while the link is lost
 
 
+WARMING_UP = "loading the control kernels"
+"""The autopilot's line before `warm_up`: what a launcher waits on while a cold cache compiles."""
+
+
 def warm_up(controller, reference, limits, dt: float, lockstep: bool) -> None:
     """Run one frame of the path the loops will run, on a throwaway core and a dummy state: the
     state check, then outer and inner apart (the real-time loops; step() inside for a
@@ -251,7 +255,10 @@ class AutopilotApp:
 
     def _warm_up(self) -> None:
         """Compile or load the kernels before the link opens (`warm_up`): that must not stall
-        the first real frames (the vehicle would re-send)."""
+        the first real frames (the vehicle would re-send). Said first, since on a cold cache it
+        takes minutes with nothing else to show (sitl_pair's start-up wait allows for it)."""
+        self.emit(Event(f"{WARMING_UP} (numba caches them; the first start after an install or an edit "
+                        f"compiles them, which takes minutes)"))
         reference = self.mission.reference if self.mission is not None else CircleReference()
         warm_up(self.core.controller, reference, self.core.limits, self.config.rates.control_dt, self.opt.lockstep)
 

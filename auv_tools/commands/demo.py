@@ -240,7 +240,8 @@ def run(args: argparse.Namespace) -> int:
     statuses: queue.Queue = queue.Queue()
     interrupted = failed = False
     try:
-        with err.status(f"starting auv-autopilot and auv-sim ({args.transport}, port {flight.port})"):
+        with err.status(f"starting auv-autopilot and auv-sim ({args.transport}, port {flight.port}; the first start "
+                        "after an install or an edit compiles the control kernels: minutes)"):
             flight.start()
         for child in (flight.autopilot, flight.sim):
             child.on_line(lambda stream, when, line, c=child: statuses.put((c.name, stream, line)))
