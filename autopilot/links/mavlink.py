@@ -279,7 +279,9 @@ class MavlinkTransport(Transport):
             return False
         if isinstance(data, str):
             data = data.encode("latin-1")
-        self._parse(data)
+        msgs = self._mav.parse_buffer(data)
+        if msgs:
+            self._pending.extend(msgs)
         if self._datagrams and self._mav.buf_len() > 0:
             # a datagram holds whole frames: a truncated one is malformed, not a prefix to wait on
             self.stats["malformed"] += 1
@@ -287,17 +289,6 @@ class MavlinkTransport(Transport):
             self._mav.buf_index = 0
             self._mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
         return True
-
-    def _parse(self, data: bytes) -> None:
-        """pymavlink's parse_buffer into the pending list, without its last parse_char on an
-        empty buffer (which finds nothing: a read is most often exactly one frame)."""
-        mav = self._mav
-        msg = mav.parse_char(data)
-        while msg is not None:
-            self._pending.append(msg)
-            if mav.buf_len() == 0:
-                break
-            msg = mav.parse_char(b"")
 
     def _decode(self, msg) -> StateFrame | ActuatorFrame | None:
         """A parsed message → frame, or None (counted in stats)."""

@@ -190,15 +190,12 @@ class LimitMonitor:
         self._quiet = True                       # nothing tripped or breached (see _settled)
 
     def check(self, s: Sample) -> Report:
-        err = _distance(s.xi, s.xi_r) if s.xi_r is not None and s.flying else None
-        growth = self.track.update(s.t, err, s.reference_epoch, self.failsafes)
-        return self._latch(breaches(s, self.failsafes, growth), s.flying)
+        return self.check_tick(s.t, s.xi, s.q, s.xi_r, s.reference_epoch, s.home, s.flying, s.surfacing)
 
     def check_tick(self, t: float, xi: np.ndarray, q: np.ndarray, xi_r: np.ndarray | None, reference_epoch: int,
                    home: np.ndarray | None, flying: bool, surfacing: bool = False) -> Report:
-        """`check(Sample(t, xi, ...))`, for every control tick without making the Sample: the
-        same limits decide, and a tick that breaches nothing while every limit is at rest
-        changes nothing, so it returns at once."""
+        """`check(Sample(t, xi, ...))` without making the Sample, for every control tick: a tick
+        that breaches nothing while every limit is at rest changes nothing, so it returns at once."""
         fs = self.failsafes
         err = _distance(xi, xi_r) if xi_r is not None and flying else None
         growth = self.track.update(t, err, reference_epoch, fs)

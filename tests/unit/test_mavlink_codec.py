@@ -148,29 +148,3 @@ def test_a_signed_frame_takes_pymavlinks_path_to_the_same_frame():
     frame, stats = _fast("autopilot", signed)
     unsigned, _ = _fast("autopilot", vehicle.encode_state(f))
     assert stats["rx"] == 1 and _same(frame, unsigned)
-
-
-def _parsed(msg):
-    return msg if type(msg) is mavlink_link._Wanted else (type(msg).__name__, bytes(msg.get_msgbuf()))
-
-
-def test_reads_parse_to_what_pymavlinks_parse_buffer_makes_of_them():
-    """_parse leaves out parse_buffer's last parse_char when the buffer is empty: it takes from
-    each read what parse_buffer takes (several frames, a frame split across reads, junk)."""
-    vehicle, _ = end("vehicle")
-    frames = [vehicle.encode_state(f) for f in states(np.random.default_rng(7))][:6]
-    heartbeat = M.MAVLink(None, srcSystem=3, srcComponent=197).heartbeat_encode(
-        M.MAV_TYPE_SUBMARINE, M.MAV_AUTOPILOT_GENERIC, 0, 0, M.MAV_STATE_ACTIVE).pack(M.MAVLink(None))
-    reads = [frames[0], frames[1] + heartbeat + frames[2], frames[3] + frames[4][:20], frames[4][20:] + frames[5][:-1],
-             frames[5][-1:], b"\x07junk" + frames[0], b"", frames[1][:5], frames[1][5:]]
-    t, _ = end("autopilot")
-    reference, _ = end("autopilot")
-    taken = 0
-    for data in reads:
-        t._parse(data)
-        got, t._pending = t._pending, []
-        expected = reference._mav.parse_buffer(data) or []
-        assert [_parsed(m) for m in got] == [_parsed(m) for m in expected]
-        assert t._mav.buf_len() == reference._mav.buf_len()
-        taken += len(got)
-    assert taken == 10
