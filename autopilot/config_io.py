@@ -3,6 +3,9 @@
 Every loader in the project (vehicle truth, scenarios, autopilot parameters, missions)
 reads its tables through `Table`, so a misspelt or out-of-range key fails at start with
 a sentence such as ``config/autopilot.toml:12: gains.k_p1 must be > 0, got -1``.
+
+numpy is imported by the two readers that build arrays: every `auv` command catches
+`ConfigError`, and the ones that only talk to the vehicle must not wait for numpy.
 """
 
 from __future__ import annotations
@@ -11,9 +14,10 @@ import math
 import re
 import tomllib
 from pathlib import Path
-from typing import Any, Iterable
+from typing import TYPE_CHECKING, Any, Iterable
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class ConfigError(ValueError):
@@ -165,6 +169,8 @@ class Table:
         raw = self._raw(key, _REQUIRED if default is None else default)
         if not isinstance(raw, (list, tuple)) or len(raw) != n:
             raise self.error(key, f"must be a list of {n} numbers, got {raw!r}")
+        import numpy as np
+
         return np.array([self._check_number(key, v, None, None, positive, nonneg) for v in raw])
 
     def matrix3(self, key: str, *, symmetric: bool = False, positive_definite: bool = False) -> np.ndarray:
@@ -172,6 +178,8 @@ class Table:
         if (not isinstance(raw, list) or len(raw) != 3
                 or any(not isinstance(row, list) or len(row) != 3 for row in raw)):
             raise self.error(key, f"must be a 3×3 matrix (three rows of three numbers), got {raw!r}")
+        import numpy as np
+
         A = np.array([[self._check_number(key, v, None, None, False, False) for v in row] for row in raw])
         if symmetric and not np.allclose(A, A.T):
             raise self.error(key, "must be symmetric")

@@ -3,12 +3,19 @@
 Importing `pymavlink.mavutil` loads the dialect named by MAVLINK_DIALECT, "all" by default:
 about 190 ms, against 30 ms for "common", which holds every message this autopilot and its
 tools speak. A dialect the user chose (e.g. ardupilotmega, a superset) is kept. `mavutil`
-(connections, and numpy behind it) is imported only by the modules that open links.
+(connections) is imported only by the modules that open links.
+
+`mavutil` also imports `mavexpression`, its log-expression evaluator, and through it
+`mavextra` → `quaternion` → numpy: about 0.12 s, half of `mavutil`'s import, for code no link
+runs. `mavexpression` is registered with the standard library's LazyLoader first, so it (and
+numpy) loads on first use, as it does without this, and an `auv arm` does not wait for it.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
+import sys
 
 os.environ.setdefault("MAVLINK20", "1")
 os.environ.setdefault("MAVLINK_DIALECT", "common")
@@ -17,10 +24,32 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 __all__ = ["mavlink2"]
 
+_LAZY = "pymavlink.mavexpression"
+
+
+def _defer_mavexpression() -> None:
+    """Register `pymavlink.mavexpression` to execute on first attribute access.
+
+    The parent package's attribute is set as well: `from pymavlink import mavexpression` then
+    binds the module without the import system reading its `__spec__`, which would load it."""
+    if _LAZY in sys.modules:
+        return
+    spec = importlib.util.find_spec(_LAZY)
+    if spec is None or spec.loader is None:
+        return
+    spec.loader = importlib.util.LazyLoader(spec.loader)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[_LAZY] = module
+    spec.loader.exec_module(module)
+    import pymavlink
+
+    pymavlink.mavexpression = module
+
 
 def __getattr__(name: str):
     """`from autopilot.mav import mavutil`, loaded on first use (PEP 562)."""
     if name == "mavutil":
+        _defer_mavexpression()
         from pymavlink import mavutil
 
         return mavutil

@@ -36,15 +36,27 @@ def command_modules() -> list[str]:
                   if not m.name.startswith("_"))
 
 
+COMMANDS_MAX_LINES = 40
+"""How many lines a COMMANDS literal may span (they are one line each today)."""
+
+
 def declared_commands(module: str) -> dict[str, str]:
-    """The module's COMMANDS literal, read from its source without importing it."""
+    """The module's COMMANDS literal, read from its source without importing it.
+
+    Only the statement is parsed, from its first line until it parses: parsing the whole of
+    every command module cost `auv <command>` about 30 ms, a tenth of its start-up."""
     spec = importlib.util.find_spec(module)
     with open(spec.origin, encoding="utf-8") as f:
-        tree = ast.parse(f.read(), spec.origin)
-    for node in tree.body:
-        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "COMMANDS"
-                                                for t in node.targets):
+        lines = f.read().splitlines()
+    start = next((i for i, line in enumerate(lines) if line.startswith("COMMANDS")), len(lines))
+    for end in range(start + 1, min(len(lines), start + COMMANDS_MAX_LINES) + 1):
+        try:
+            node = ast.parse("\n".join(lines[start:end]), spec.origin).body[0]
+        except SyntaxError:
+            continue
+        if isinstance(node, (ast.Assign, ast.AnnAssign)) and node.value is not None:
             return ast.literal_eval(node.value)
+        break
     raise LookupError(f"{spec.origin}: no COMMANDS = {{name: help}} at the top level")
 
 

@@ -1,8 +1,9 @@
 """Benchmark for docs/BENCHMARKS.md, "Command start-up": wall time from exec to exit of the
 commands that do not fly, next to the bare floor of the same interpreter, interleaved so the
-load moves every row alike. Rows: `python -c pass` (floor), `python -c "import numpy"` and
-pymavlink's `mavutil` (the floor of any command that opens a MAVLink link: mavutil imports
-numpy and, for pyinstaller, the MAVLink 1 "all" dialect), `auv --help`, `auv arm --help` and `auv param list --help`
+load moves every row alike. Rows: `python -c pass` (floor), `python -c "import numpy"`,
+pymavlink's `mavutil` imported plainly (common dialect: it imports numpy for its log tools and,
+for pyinstaller, the MAVLink 1 "all" dialect) and as `autopilot.mav` sets it up (the log tools
+deferred: the floor of any command that opens a MAVLink link), `auv --help`, `auv arm --help` and `auv param list --help`
 (the vehicle commands: their parser and every module they fly with), `auv campaign --help`
 (a command that flies, for contrast), and `auv arm` run for real against a port where no
 vehicle answers, `--timeout 0.05` (start-up, the link opened, 50 ms of waiting, the refusal).
@@ -27,6 +28,9 @@ import time
 ROWS = {
     "python -c pass (floor)": ["-c", "pass"],
     "python -c 'import numpy'": ["-c", "import numpy"],
+    "pymavlink's mavutil, plain (common dialect)": ["-c", "import os; os.environ['MAVLINK20'] = '1'; "
+                                                    "os.environ['MAVLINK_DIALECT'] = 'common'; "
+                                                    "from pymavlink import mavutil"],
     "pymavlink's mavutil (as autopilot.mav sets it up)": ["-c", "from autopilot.mav import mavutil"],
     "auv --help": ["-m", "auv_tools.cli", "--help"],
     "auv arm --help": ["-m", "auv_tools.cli", "arm", "--help"],
@@ -39,9 +43,16 @@ REFUSED = {"auv arm, no vehicle (--timeout 0.05)": 1}
 """Rows whose command is expected to exit with this code (no vehicle answers)."""
 
 
+CHILD_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+"""The commands run as an installed tool does, from cached bytecode: with PYTHONDONTWRITEBYTECODE
+(set in some shells and containers) every run would compile the project's sources again, about
+0.03 s of an `auv arm`."""
+
+
 def once(args: list[str], cwd: str | None = None, code: int = 0) -> float:
     t0 = time.perf_counter()
-    done = subprocess.run([sys.executable, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd)
+    done = subprocess.run([sys.executable, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=cwd,
+                          env=CHILD_ENV)
     elapsed = time.perf_counter() - t0
     if done.returncode != code:
         raise SystemExit(f"{' '.join(args)} (in {cwd or '.'}) exited {done.returncode}, expected {code}")

@@ -17,13 +17,15 @@ import socket
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Callable, Iterable, Sequence
 
 from autopilot.mav import mavlink2, mavutil
 
 from autopilot.links.gcs.signing import now_timestamp
-from autopilot.mission.items import Mission, MissionItem, f32
 from auv_tools.gcs import DEFAULT_URL, MODE_NAMES, MODES  # noqa: F401  (re-exported)
+
+if TYPE_CHECKING:      # the mission types bring numpy: imported where a mission or a value is read
+    from autopilot.mission.items import Mission, MissionItem
 
 GCS_SYSTEM_ID = 255                  # the usual ground-station system id
 GCS_COMPONENT_ID = mavlink2.MAV_COMP_ID_MISSIONPLANNER
@@ -400,6 +402,8 @@ class GcsClient:
                          item_timeout: float = 1.0) -> Mission:
         """Download (MISSION_REQUEST_LIST → MISSION_COUNT, MISSION_REQUEST_INT per item, final
         MISSION_ACK), re-requesting on silence."""
+        from autopilot.mission.items import Mission, MissionItem
+
         timeout = self.timeout if timeout is None else timeout
         ts, tc = self.target_system, self.target_component
 
@@ -502,6 +506,8 @@ class GcsClient:
 
     def param_set(self, name: str, value: float, *, timeout: float | None = None) -> float:
         """PARAM_SET (REAL32) until the PARAM_VALUE echo; Refused if the vehicle kept another value."""
+        from autopilot.mission.items import f32
+
         timeout = self.timeout if timeout is None else timeout
         t0 = time.monotonic()
         deadline = t0 + timeout

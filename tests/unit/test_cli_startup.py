@@ -48,15 +48,28 @@ def test_the_help_of_a_vehicle_command_loads_neither_pymavlink_nor_rich(command)
     assert heavy(loaded, ("pymavlink", "numpy", "rich")) == []
 
 
-def test_arm_without_a_vehicle_opens_its_link_with_pymavlink_and_prints_its_error_without_rich():
-    """The run itself: pymavlink's connection, the refusal as a plain line (no spinner off a terminal)."""
+@pytest.mark.parametrize("argv", [["arm"], ["mode", "LOITER"], ["param", "set", "K_P1", "1"], ["start"]])
+def test_a_vehicle_command_without_a_vehicle_opens_its_link_with_pymavlink_and_no_numpy(argv):
+    """The run itself: pymavlink's connection and the refusal as a plain line (no spinner off a
+    terminal), without rich, or the numpy that pymavlink's log tools and the mission types
+    bring (`autopilot/mav.py`, issue 15's `auv arm` row)."""
     code = ("import contextlib, io\nfrom auv_tools.cli import main\nerr = io.StringIO()\n"
             "with contextlib.redirect_stderr(err):\n"
-            "    rc = main(['arm', '--connect', 'udpout:127.0.0.1:9', '--timeout', '0.05'])\n"
-            "assert rc == 1, rc\nassert 'no HEARTBEAT from system 1 within 0.05 s' in err.getvalue(), err.getvalue()")
+            f"    rc = main({argv!r} + ['--connect', 'udpout:127.0.0.1:9', '--timeout', '0.05'])\n"
+            "assert rc == 1, rc\n"
+            "assert 'no HEARTBEAT from system 1 within 0.05 s' in err.getvalue(), err.getvalue()")
     loaded = modules_loaded_by(code)
     assert "pymavlink.mavutil" in loaded
-    assert heavy(loaded, FLYING_ONLY + ("rich",)) == []
+    assert heavy(loaded, FLYING_ONLY + ("numpy", "rich")) == []
+
+
+def test_mavutil_s_deferred_expression_module_loads_on_first_use():
+    """The deferral changes when pymavlink's log-expression code loads, not what it does."""
+    code = ("import sys\nfrom autopilot.mav import mavutil\n"
+            "assert 'numpy' not in sys.modules and 'pymavlink.mavextra' not in sys.modules\n"
+            "assert mavutil.evaluate_expression('kmh(10) + 1', {}) == 37.0\n"
+            "assert 'pymavlink.mavextra' in sys.modules")
+    assert "numpy" in modules_loaded_by(code)
 
 
 def test_every_declared_command_is_the_parser_its_module_adds_with_the_same_help():
