@@ -110,12 +110,14 @@ _INT_RANGES = {"int8_t": (-2 ** 7, 2 ** 7 - 1), "uint8_t": (0, 2 ** 8 - 1), "int
                "int64_t": (-2 ** 63, 2 ** 63 - 1), "uint64_t": (0, 2 ** 64 - 1)}
 
 
+@functools.cache
 def integers_of(kind: str) -> st.SearchStrategy[int]:
     """Any value of a MAVLink integer type, its ends and small values often."""
     lo, hi = _INT_RANGES[kind]
     return st.one_of(st.sampled_from(sorted({lo, hi, 0, 1, min(hi, 2), max(lo, -1)})), st.integers(lo, hi))
 
 
+@functools.cache
 def field_values(kind: str, length: int) -> st.SearchStrategy:
     """Any value pymavlink can pack into a field of type `kind` (an array when `length`)."""
     if kind == "char":
@@ -127,12 +129,30 @@ def field_values(kind: str, length: int) -> st.SearchStrategy:
 
 
 def messages(cls, **fixed) -> st.SearchStrategy:
-    """Messages of pymavlink class `cls` with every field arbitrary (within its wire type) except `fixed`."""
+    """Messages of pymavlink class `cls` with every field arbitrary (within its wire type) except `fixed`.
+
+    The same arguments give the same strategy object: a test that picks a class per case
+    (`sampled_from(classes).flatmap(messages)`) would otherwise build and validate a strategy of
+    every field each case, which was most of the slowest targets' time. Unhashable fixed values
+    get a strategy of their own."""
+    key = tuple(sorted(fixed.items()))
+    try:
+        hash(key)
+    except TypeError:
+        return _messages(cls, key)
+    return _cached_messages(cls, key)
+
+
+def _messages(cls, fixed: tuple) -> st.SearchStrategy:
+    fixed = dict(fixed)
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))     # array_lengths go in wire order
     fields = {}
     for name, kind in zip(cls.fieldnames, cls.fieldtypes):
         fields[name] = st.just(fixed[name]) if name in fixed else field_values(kind, lengths[name])
     return st.fixed_dictionaries(fields).map(lambda values: cls(**values))
+
+
+_cached_messages = functools.cache(_messages)
 
 
 #: a source (system, component): a ground station's, the vehicle's own, or any.
