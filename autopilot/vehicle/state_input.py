@@ -17,7 +17,8 @@ Each frame is classified before the controller sees it:
   (each no further ahead of the one before than the time between them allows): then the
   vehicle really is that far ahead — we were stalled longer than the socket buffer holds,
   and read old frames before the fresh ones — and it is accepted. A lone frame stamped ahead
-  (damaged, forged) never becomes the reference that would lock out the real ones;
+  (damaged, forged) never becomes the reference that would lock out the real ones, and a run
+  does not carry over a new epoch;
 - **accepted**, with `lost` frames counted from the gap to the previous one in periods.
 """
 
@@ -130,6 +131,7 @@ class StateInput:
                 self.counters.epochs += 1
             self.last = frame
             self.last_wall = now
+            self._ahead, self._ahead_run = None, 0     # future frames of the old clock do not count
             self.counters.accepted += 1
             return (Verdict.NEW_EPOCH if last is not None else Verdict.ACCEPTED), frame
         if frame.time_usec == last.time_usec:

@@ -25,7 +25,7 @@ from autopilot.links import zenoh_link
 from autopilot.links.mavlink import ESTIMATOR_TYPE_SIM_LOCKSTEP, STAT_KEYS, MavlinkTransport
 from autopilot.links.zenoh_link import (ACTUATOR_STRUCT, CRC_STRUCT, STATE_STRUCT, VERSION, MalformedPayload,
                                         ZenohTransport, decode_actuators, decode_state, seal)
-from autopilot.vehicle.state_input import QUAT_TOLERANCE, StateInput, Verdict
+from autopilot.vehicle.state_input import QUAT_TOLERANCE, RESYNC_FRAMES, StateInput, Verdict
 
 VEHICLE_ID = 1
 
@@ -450,16 +450,40 @@ walls = st.one_of(st.none(), st.lists(st.sampled_from([0.0, 1e-3, 0.01, 0.5, 2.0
                                       min_size=30, max_size=30).map(lambda steps: list(np.cumsum(steps))))
 
 
+def still(time_usec: int, lockstep: bool, value: float = 0.0) -> StateFrame:
+    """A frame of the vehicle at rest at the origin, its velocities `value`."""
+    return StateFrame(time_usec, 0, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.full(3, value),
+                      np.full(3, value), lockstep)
+
+
 @budget(ci=80)
 @given(period=st.sampled_from([0.01, 0.1, 1e-4]), frames=st.lists(state_frames(), max_size=30), wall=walls)
+# found by the campaign: a frame stamped -2^63 is a restart, the frames after it are far ahead
+# of it and get in by the resync (the property had not been told of it)
+@example(period=0.01, wall=None, frames=[still(0, False), still(-2 ** 63, False), still(0, False, math.nan),
+                                         still(0, True), still(1, True), still(10_000, True)])
+# a run of future frames does not carry over a restart (a clock that went back)
+@example(period=0.01, wall=None, frames=[still(0, True), still(5_000_000, True), still(5_010_000, True),
+                                         still(-2_000_000, True), still(5_020_000, True)])
 @guarded
 def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, frames, wall):
     """Any sequence of frames (NaN, inf, huge, any time stamps and epochs, lockstep or not,
     arriving at any wall times): classify never raises, a non-finite or non-unit frame is
     INVALID and dropped, one stamped later than the vehicle can have run is FUTURE and dropped,
-    what is kept is sane, and every frame lands in exactly one counter."""
+    what is kept is sane, and every frame lands in exactly one counter. A frame further ahead of
+    the last kept one than the vehicle can have run is kept only as the RESYNC_FRAMES-th of a
+    run of future frames since that one, each within reach of the one before (the vehicle really
+    is that far ahead); never alone."""
     state = StateInput(period=period)
     last_kept, last_wall = None, None
+    futures: list[tuple[StateFrame, float | None]] = []      # FUTURE verdicts since the last kept frame
+
+    def beyond(frame, ref, ref_wall, now):
+        ahead = (frame.time_usec - ref.time_usec) * 1e-6
+        if frame.lockstep:
+            return ahead > state.restart_jump
+        return now is not None and ref_wall is not None and ahead > now - ref_wall + state.restart_jump
+
     for k, frame in enumerate(frames):
         now = None if wall is None else float(wall[k])
         verdict, kept = state.classify(frame, now)
@@ -470,15 +494,17 @@ def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, fra
             unit = finite and abs(math.sqrt(float(np.dot(frame.q, frame.q))) - 1.0) <= QUAT_TOLERANCE
         assert (verdict is Verdict.INVALID) == (not unit), (verdict, frame)
         assert (kept is None) == (verdict in (Verdict.INVALID, Verdict.OUT_OF_ORDER, Verdict.FUTURE)), verdict
-        if verdict is Verdict.ACCEPTED and last_kept is not None:
-            # same epoch, not a restart: never further ahead than the vehicle can have run
-            ahead = (frame.time_usec - last_kept.time_usec) * 1e-6
-            if frame.lockstep:
-                assert ahead <= state.restart_jump, (ahead, frame)
-            elif now is not None and last_wall is not None:
-                assert ahead <= now - last_wall + state.restart_jump, (ahead, now - last_wall)
+        if verdict is Verdict.FUTURE:
+            futures.append((frame, now))
+        if verdict is Verdict.ACCEPTED and last_kept is not None and beyond(frame, last_kept, last_wall, now):
+            run = [*futures[-(RESYNC_FRAMES - 1):], (frame, now)]
+            assert len(run) == RESYNC_FRAMES, f"a lone frame {frame.time_usec - last_kept.time_usec} µs ahead kept"
+            for (a, a_wall), (b, b_wall) in zip(run, run[1:]):
+                assert a.epoch == b.epoch and a.time_usec < b.time_usec and not beyond(b, a, a_wall, b_wall), \
+                    ("kept after a run of future frames that do not follow one another", run)
         if kept is not None and verdict is not Verdict.DUPLICATE:
             last_kept, last_wall = kept, now
+            futures.clear()
         if kept is not None:
             assert_sane_state(kept, mavlink=False)
         c = state.counters
