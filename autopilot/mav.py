@@ -7,8 +7,9 @@ tools speak. A dialect the user chose (e.g. ardupilotmega, a superset) is kept. 
 
 `mavutil` also imports `mavexpression`, its log-expression evaluator, and through it
 `mavextra` → `quaternion` → numpy: about 0.12 s, half of `mavutil`'s import, for code no link
-runs. `mavexpression` is registered with the standard library's LazyLoader first, so it (and
-numpy) loads on first use, as it does without this, and an `auv arm` does not wait for it.
+runs; and the MAVLink 1 "all" dialect, only so that pyinstaller bundles it (~0.02 s). Both are
+registered with the standard library's LazyLoader first, so each loads on first use, as it does
+without this, and an `auv arm` does not wait for them.
 """
 
 from __future__ import annotations
@@ -24,32 +25,32 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 __all__ = ["mavlink2"]
 
-_LAZY = "pymavlink.mavexpression"
+_DEFERRED = ("pymavlink.mavexpression", "pymavlink.dialects.v10.all")
 
 
-def _defer_mavexpression() -> None:
-    """Register `pymavlink.mavexpression` to execute on first attribute access.
+def _defer(name: str) -> None:
+    """Register module `name` to execute on first attribute access.
 
     The parent package's attribute is set as well: `from pymavlink import mavexpression` then
     binds the module without the import system reading its `__spec__`, which would load it."""
-    if _LAZY in sys.modules:
+    if name in sys.modules:
         return
-    spec = importlib.util.find_spec(_LAZY)
+    spec = importlib.util.find_spec(name)
     if spec is None or spec.loader is None:
         return
     spec.loader = importlib.util.LazyLoader(spec.loader)
     module = importlib.util.module_from_spec(spec)
-    sys.modules[_LAZY] = module
+    sys.modules[name] = module
     spec.loader.exec_module(module)
-    import pymavlink
-
-    pymavlink.mavexpression = module
+    parent, _, child = name.rpartition(".")
+    setattr(sys.modules[parent], child, module)
 
 
 def __getattr__(name: str):
     """`from autopilot.mav import mavutil`, loaded on first use (PEP 562)."""
     if name == "mavutil":
-        _defer_mavexpression()
+        for name in _DEFERRED:
+            _defer(name)
         from pymavlink import mavutil
 
         return mavutil

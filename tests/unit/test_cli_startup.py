@@ -72,6 +72,14 @@ def test_mavutil_s_deferred_expression_module_loads_on_first_use():
     assert "numpy" in modules_loaded_by(code)
 
 
+def test_mavutil_s_pyinstaller_import_of_the_mavlink1_all_dialect_loads_on_first_use():
+    code = ("import os, sys\nfrom autopilot.mav import mavutil\n"
+            "lazy = sys.modules['pymavlink.dialects.v10.all']\n"
+            "assert type(lazy).__name__ == '_LazyModule', 'executed at import'\n"
+            "assert lazy.HEADER_LEN_V1 == 6 and type(lazy).__name__ == 'module'")
+    modules_loaded_by(code)
+
+
 def test_every_declared_command_is_the_parser_its_module_adds_with_the_same_help():
     table = command_table()
     full = build_parser()
