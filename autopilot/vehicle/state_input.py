@@ -4,9 +4,12 @@ Each frame is classified before the controller sees it:
 
 - **invalid**: a non-finite value, or a quaternion whose norm is off by more than 1e-3 →
   dropped and counted (a norm within tolerance is renormalised);
-- **new epoch**: `epoch` (ODOMETRY.reset_counter) changed, or the clock went back by more
-  than `restart_jump` → the vehicle restarted: counters of order restart, the caller resets
-  its controller and mission clock;
+- **new epoch**: `epoch` (ODOMETRY.reset_counter) changed → the vehicle restarted: counters
+  of order restart, the caller resets its controller and mission clock. A clock that went back
+  by more than `restart_jump` in the same epoch is a restart too (a vehicle that does not count
+  its resets) once RESYNC_FRAMES frames in a row agree with one another, as below (in lockstep,
+  the vehicle's re-sends of its first state count); until then each is out of order, so a lone
+  stale frame never resets the controller;
 - **duplicate**: same time stamp as the last accepted frame → counted; in lockstep it is
   the vehicle re-sending because our answer was lost, so the caller re-sends that answer;
 - **out of order**: older than the last accepted frame (same epoch) → dropped and counted;
@@ -18,7 +21,7 @@ Each frame is classified before the controller sees it:
   vehicle really is that far ahead — we were stalled longer than the socket buffer holds,
   and read old frames before the fresh ones — and it is accepted. A lone frame stamped ahead
   (damaged, forged) never becomes the reference that would lock out the real ones, and a run
-  does not carry over a new epoch;
+  ends when a frame is accepted;
 - **accepted**, with `lost` frames counted from the gap to the previous one in periods.
 """
 
@@ -103,6 +106,15 @@ class StateCounters:
 
 
 @dataclass
+class _Run:
+    """The latest of a run of frames that agree with one another, and how many in a row."""
+
+    frame: StateFrame | None = None
+    wall: float | None = None
+    count: int = 0
+
+
+@dataclass
 class StateInput:
     """Stateful classifier of incoming frames (one per vehicle link)."""
 
@@ -111,9 +123,8 @@ class StateInput:
     counters: StateCounters = field(default_factory=StateCounters)
     last: StateFrame | None = None
     last_wall: float | None = None      # wall time the last frame was accepted (when given)
-    _ahead: StateFrame | None = None    # the latest future frame, and the wall time it came
-    _ahead_wall: float | None = None
-    _ahead_run: int = 0                 # consistent future frames in a row, up to _ahead
+    _ahead: _Run = field(default_factory=_Run)      # future frames since the last accepted one
+    _behind: _Run = field(default_factory=_Run)     # frames from a clock restarted in the same epoch
 
     def classify(self, frame: StateFrame, now: float | None = None) -> tuple[Verdict, StateFrame | None]:
         """(verdict, the frame to use: renormalised quaternion) — None when dropped. `now`: wall
@@ -125,34 +136,38 @@ class StateInput:
         if renormalised:
             frame = StateFrame(frame.time_usec, frame.epoch, frame.xi, q, frame.V, frame.Omega, frame.lockstep)
         last = self.last
-        if last is None or frame.epoch != last.epoch or \
-                frame.time_usec < last.time_usec - self.restart_jump * 1e6:
-            if last is not None:
-                self.counters.epochs += 1
-            self.last = frame
-            self.last_wall = now
-            self._ahead, self._ahead_run = None, 0     # future frames of the old clock do not count
-            self.counters.accepted += 1
-            return (Verdict.NEW_EPOCH if last is not None else Verdict.ACCEPTED), frame
+        if last is None or frame.epoch != last.epoch:
+            return self._accept(frame, now, Verdict.ACCEPTED if last is None else Verdict.NEW_EPOCH)
+        if frame.time_usec < last.time_usec - self.restart_jump * 1e6:
+            # the clock went back further than any reordering: a restart that kept its epoch, or
+            # a stale frame; lockstep re-sends of the vehicle's first state count towards the run
+            if self._confirmed(self._behind, frame, now, resends=frame.lockstep):
+                return self._accept(frame, now, Verdict.NEW_EPOCH)
+            self.counters.out_of_order += 1
+            return Verdict.OUT_OF_ORDER, None
         if frame.time_usec == last.time_usec:
             self.counters.duplicate += 1
             return Verdict.DUPLICATE, frame
         if frame.time_usec < last.time_usec:
             self.counters.out_of_order += 1
             return Verdict.OUT_OF_ORDER, None
-        if self._beyond(frame, last, self.last_wall, now):
-            if not self._resynced(frame, now):
-                self.counters.future += 1
-                return Verdict.FUTURE, None
-        else:
-            self._ahead, self._ahead_run = None, 0
+        if self._beyond(frame, last, self.last_wall, now) and \
+                not self._confirmed(self._ahead, frame, now, resends=False):
+            self.counters.future += 1
+            return Verdict.FUTURE, None
         gap = (frame.time_usec - last.time_usec) * 1e-6 / self.period
         if gap > 1.5:
             self.counters.lost += int(round(gap)) - 1
+        return self._accept(frame, now, Verdict.ACCEPTED)
+
+    def _accept(self, frame: StateFrame, now: float | None, verdict: Verdict) -> tuple[Verdict, StateFrame]:
+        """`frame` becomes the reference; runs of the frames that disagreed with the old one end."""
+        if verdict is Verdict.NEW_EPOCH:
+            self.counters.epochs += 1
         self.counters.accepted += 1
-        self.last = frame
-        self.last_wall = now
-        return Verdict.ACCEPTED, frame
+        self.last, self.last_wall = frame, now
+        self._ahead, self._behind = _Run(), _Run()
+        return verdict, frame
 
     def _beyond(self, frame: StateFrame, ref: StateFrame, ref_wall: float | None, now: float | None) -> bool:
         """`frame` further ahead of `ref` than the vehicle can have run since."""
@@ -161,15 +176,14 @@ class StateInput:
             return ahead > self.restart_jump
         return now is not None and ref_wall is not None and ahead > (now - ref_wall) + self.restart_jump
 
-    def _resynced(self, frame: StateFrame, now: float | None) -> bool:
-        """Count `frame` into the run of consistent future frames; True when the run is long
-        enough to believe (the run is then over)."""
-        prev = self._ahead
-        consistent = prev is not None and prev.epoch == frame.epoch and frame.time_usec > prev.time_usec \
-            and not self._beyond(frame, prev, self._ahead_wall, now)
-        self._ahead_run = self._ahead_run + 1 if consistent else 1
-        self._ahead, self._ahead_wall = frame, now
-        if self._ahead_run < RESYNC_FRAMES:
-            return False
-        self._ahead, self._ahead_run = None, 0
-        return True
+    def _confirmed(self, run: _Run, frame: StateFrame, now: float | None, *, resends: bool) -> bool:
+        """Count `frame` into `run`, the frames in a row that agree with one another (same epoch,
+        later — or the same stamp again when `resends` — and within reach of the one before);
+        True when the run is long enough to believe."""
+        prev = run.frame
+        consistent = prev is not None and prev.epoch == frame.epoch \
+            and (frame.time_usec > prev.time_usec or (resends and frame.time_usec == prev.time_usec)) \
+            and not self._beyond(frame, prev, run.wall, now)
+        run.count = run.count + 1 if consistent else 1
+        run.frame, run.wall = frame, now
+        return run.count >= RESYNC_FRAMES

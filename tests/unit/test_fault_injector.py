@@ -160,3 +160,34 @@ def test_a_lone_frame_stamped_ahead_never_moves_the_reference():
         assert si.classify(state(0.01 * k, lockstep=False), now=0.01 * k + 1e-4)[0] is Verdict.ACCEPTED
     for k in range(RESYNC_FRAMES + 2):         # inconsistent future frames (jumping about) neither
         assert si.classify(state(5e3 * (1 + k % 2) + k, lockstep=False), now=0.8 + 1e-3 * k)[0] is Verdict.FUTURE
+
+
+def test_a_lone_stale_frame_never_resets_the_controller():
+    """A frame of the same epoch stamped seconds back (held in a queue, replayed) used to be
+    taken for a restart: the controller and the mission clock reset on it. Alone, or one
+    between each two real frames, it is out of order and nothing else changes."""
+    si = StateInput(period=0.01)
+    for k in range(300):
+        assert si.classify(state(0.01 * k, lockstep=False), now=0.01 * k)[0] is Verdict.ACCEPTED
+    for k in range(300, 330):
+        assert si.classify(state(0.01 * k - 2.5, lockstep=False), now=0.01 * k)[0] is Verdict.OUT_OF_ORDER
+        assert si.classify(state(0.01 * k, lockstep=False), now=0.01 * k + 1e-4)[0] is Verdict.ACCEPTED
+    assert si.counters.epochs == 0 and si.counters.out_of_order == 30
+
+
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_a_restart_that_keeps_its_epoch_is_a_new_epoch_once_its_frames_agree(lockstep):
+    """A vehicle that does not count its resets (the same ODOMETRY.reset_counter) restarts its
+    clock: RESYNC_FRAMES frames in a row on the new clock make the new epoch; in lockstep the
+    vehicle re-sends its first state until answered, and the re-sends count."""
+    si = StateInput(period=0.01)
+    for k in range(300):
+        si.classify(state(0.01 * k, lockstep=lockstep), now=0.01 * k)
+    if lockstep:
+        stamps, walls = [0.0] * RESYNC_FRAMES, [3.0 + 0.1 * k for k in range(RESYNC_FRAMES)]
+    else:
+        stamps = walls = [0.01 * k for k in range(RESYNC_FRAMES)]
+    verdicts = [si.classify(state(t, lockstep=lockstep), now=3.0 + w)[0] for t, w in zip(stamps, walls)]
+    assert verdicts == [Verdict.OUT_OF_ORDER] * (RESYNC_FRAMES - 1) + [Verdict.NEW_EPOCH], verdicts
+    assert si.counters.epochs == 1
+    assert si.classify(state(0.01 * RESYNC_FRAMES, lockstep=lockstep), now=4.0)[0] is Verdict.ACCEPTED

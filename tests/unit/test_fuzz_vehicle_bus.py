@@ -458,13 +458,17 @@ def still(time_usec: int, lockstep: bool, value: float = 0.0) -> StateFrame:
 
 @budget(ci=80)
 @given(period=st.sampled_from([0.01, 0.1, 1e-4]), frames=st.lists(state_frames(), max_size=30), wall=walls)
-# found by the campaign: a frame stamped -2^63 is a restart, the frames after it are far ahead
-# of it and get in by the resync (the property had not been told of it)
+# found by the campaign: a frame stamped -2^63 (then taken for a restart), the frames after it far
+# ahead of it, got in by the resync, which the property had not been told of
 @example(period=0.01, wall=None, frames=[still(0, False), still(-2 ** 63, False), still(0, False, math.nan),
                                          still(0, True), still(1, True), still(10_000, True)])
-# a run of future frames does not carry over a restart (a clock that went back)
+# a restart that keeps its epoch: the lockstep vehicle re-sends its first state until answered
+@example(period=0.01, wall=None, frames=[still(0, True), still(10_000, True), still(5_000_000, True),
+                                         still(-2_000_000, True), still(-2_000_000, True), still(-2_000_000, True),
+                                         still(-1_990_000, True)])
+# a run of future frames does not carry over a restart (here one that kept its epoch)
 @example(period=0.01, wall=None, frames=[still(0, True), still(5_000_000, True), still(5_010_000, True),
-                                         still(-2_000_000, True), still(5_020_000, True)])
+                                         *[still(-2_000_000, True)] * 3, still(5_020_000, True)])
 @guarded
 def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, frames, wall):
     """Any sequence of frames (NaN, inf, huge, any time stamps and epochs, lockstep or not,
@@ -473,10 +477,18 @@ def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, fra
     what is kept is sane, and every frame lands in exactly one counter. A frame further ahead of
     the last kept one than the vehicle can have run is kept only as the RESYNC_FRAMES-th of a
     run of future frames since that one, each within reach of the one before (the vehicle really
-    is that far ahead); never alone."""
+    is that far ahead); never alone. Likewise a clock gone back in the same epoch is a restart
+    only as the last of such a run of frames gone back (lockstep re-sends counting)."""
     state = StateInput(period=period)
     last_kept, last_wall = None, None
     futures: list[tuple[StateFrame, float | None]] = []      # FUTURE verdicts since the last kept frame
+    behind: list[tuple[StateFrame, float | None]] = []       # frames dropped as gone back that far
+
+    def agree(run, resends):
+        for (a, a_wall), (b, b_wall) in zip(run, run[1:]):
+            later = a.time_usec < b.time_usec or (resends and b.lockstep and a.time_usec == b.time_usec)
+            assert a.epoch == b.epoch and later and not beyond(b, a, a_wall, b_wall), \
+                ("kept after a run of frames that do not follow one another", run)
 
     def beyond(frame, ref, ref_wall, now):
         ahead = (frame.time_usec - ref.time_usec) * 1e-6
@@ -494,17 +506,24 @@ def test_fuzz_state_input_classifies_any_frames_and_counts_every_one(period, fra
             unit = finite and abs(math.sqrt(float(np.dot(frame.q, frame.q))) - 1.0) <= QUAT_TOLERANCE
         assert (verdict is Verdict.INVALID) == (not unit), (verdict, frame)
         assert (kept is None) == (verdict in (Verdict.INVALID, Verdict.OUT_OF_ORDER, Verdict.FUTURE)), verdict
+        gone_back = last_kept is not None and frame.epoch == last_kept.epoch \
+            and frame.time_usec < last_kept.time_usec - state.restart_jump * 1e6
         if verdict is Verdict.FUTURE:
             futures.append((frame, now))
+        if verdict is Verdict.OUT_OF_ORDER and gone_back:
+            behind.append((frame, now))
         if verdict is Verdict.ACCEPTED and last_kept is not None and beyond(frame, last_kept, last_wall, now):
             run = [*futures[-(RESYNC_FRAMES - 1):], (frame, now)]
             assert len(run) == RESYNC_FRAMES, f"a lone frame {frame.time_usec - last_kept.time_usec} µs ahead kept"
-            for (a, a_wall), (b, b_wall) in zip(run, run[1:]):
-                assert a.epoch == b.epoch and a.time_usec < b.time_usec and not beyond(b, a, a_wall, b_wall), \
-                    ("kept after a run of future frames that do not follow one another", run)
+            agree(run, resends=False)
+        if verdict is Verdict.NEW_EPOCH and frame.epoch == last_kept.epoch:
+            run = [*behind[-(RESYNC_FRAMES - 1):], (frame, now)]
+            assert gone_back and len(run) == RESYNC_FRAMES, f"a lone frame {frame.time_usec} µs reset the vehicle"
+            agree(run, resends=True)
         if kept is not None and verdict is not Verdict.DUPLICATE:
             last_kept, last_wall = kept, now
             futures.clear()
+            behind.clear()
         if kept is not None:
             assert_sane_state(kept, mavlink=False)
         c = state.counters
