@@ -37,7 +37,7 @@ from numba import njit
 from autopilot.frames import StateFrame
 
 QUAT_TOLERANCE = 1e-3
-RESYNC_FRAMES = 3           # consistent future frames in a row that move the reference forward
+RESYNC_FRAMES = 3           # frames in a row that agree: the reference moves forward, or the clock restarted
 
 
 @njit(cache=True)
