@@ -49,8 +49,8 @@ def _defer(name: str) -> None:
 def __getattr__(name: str):
     """`from autopilot.mav import mavutil`, loaded on first use (PEP 562)."""
     if name == "mavutil":
-        for name in _DEFERRED:
-            _defer(name)
+        for module in _DEFERRED:
+            _defer(module)
         from pymavlink import mavutil
 
         return mavutil

@@ -166,7 +166,8 @@ class StateInput:
             self.counters.epochs += 1
         self.counters.accepted += 1
         self.last, self.last_wall = frame, now
-        self._ahead, self._behind = _Run(), _Run()
+        if self._ahead.count or self._behind.count:      # (no allocation on the usual frame)
+            self._ahead, self._behind = _Run(), _Run()
         return verdict, frame
 
     def _beyond(self, frame: StateFrame, ref: StateFrame, ref_wall: float | None, now: float | None) -> bool:
