@@ -244,15 +244,20 @@ def test_heartbeat_version_handshake_and_commands(pair_factory):
     # link (streams run on the vehicle's clock: this lockstep run is much faster than the wall clock).
     ack = g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 5_000_000)
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, f"SET_MESSAGE_INTERVAL ack {ack}"
+    # Four stamps, however fast this machine's lockstep runs today: the count against the vehicle-time
+    # span tells the clocks apart only while vehicle time runs well ahead of the wall, checked too.
     g.recv("ATTITUDE", 2.0)
-    stamps = []
-    start = time.monotonic()
-    while time.monotonic() - start < 3.0:
-        msg = g.recv("ATTITUDE", 3.0 - (time.monotonic() - start))
+    stamps, arrivals = [], []
+    deadline = time.monotonic() + 20.0
+    while len(stamps) < 4 and time.monotonic() < deadline:
+        msg = g.recv("ATTITUDE", deadline - time.monotonic())
         if msg is not None:
             stamps.append(msg.time_boot_ms)
-    span = (stamps[-1] - stamps[0]) * 1e-3 if len(stamps) > 1 else 0.0
-    assert span > 10.0, f"ATTITUDE stamps should run on the simulated clock (faster than 3 s of wall time): {stamps}"
+            arrivals.append(time.monotonic())
+    assert len(stamps) == 4, f"wanted four ATTITUDE at one per 5 s of vehicle time within 20 s, got {stamps}"
+    span = (stamps[-1] - stamps[0]) * 1e-3
+    wall = arrivals[-1] - arrivals[0]
+    assert span > 2.0 * wall, f"ATTITUDE stamps should run on the simulated clock, ahead of the wall's {wall:.1f} s: {stamps}"
     assert abs((len(stamps) - 1) - span / 5.0) <= 1.5, \
         f"wanted one ATTITUDE per 5 s of vehicle time, got {len(stamps)} over {span:.1f} s: {stamps}"
 
