@@ -102,7 +102,25 @@ class Envelope:
         run = abs(dz) / self.tan_climb
         return run + min(run, self.depth_blend_m)   # blended ends: slope = dz / (L − b), b ≤ L/2
 
+    @property
+    def least_max_speed(self) -> float:
+        """The smallest max_speed this envelope can fly with: min_speed on the steepest climb."""
+        return self.min_speed * math.sqrt(1.0 + self.tan_climb * self.tan_climb)
+
+    def speed_problem(self, max_admissible_speed: float) -> str | None:
+        """A sentence when the gain conditions (38) admit less than least_max_speed: no
+        reference this envelope allows meets them."""
+        if max_admissible_speed >= self.least_max_speed:
+            return None
+        return (f"the gains admit sup|v_r| <= {max_admissible_speed:.3g} m/s by (38), below the "
+                f"{self.least_max_speed:.3g} m/s that mission.min_speed {self.min_speed:g} m/s needs on a "
+                f"{self.max_climb_angle_deg:g}° climb")
+
     def limited_by(self, max_admissible_speed: float) -> "Envelope":
-        """This envelope with max_speed capped by the gain conditions (38)."""
-        cap = min(self.max_speed, max_admissible_speed)
+        """This envelope with max_speed capped by the gain conditions (38), never below
+        least_max_speed. Gains that admit less (`speed_problem`) are refused at arming and by
+        PARAM_SET while armed; this floor keeps every caller, a failsafe's SURFACE among them,
+        with an envelope it can fly."""
+        floor = self.least_max_speed
+        cap = min(self.max_speed, max_admissible_speed if max_admissible_speed >= floor else floor)
         return replace(self, max_speed=cap, cruise_speed=min(self.cruise_speed, cap))

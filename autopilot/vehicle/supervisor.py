@@ -157,6 +157,16 @@ class Supervisor:
         home = (float(self.home_ned[0]), float(self.home_ned[1])) if self.home_ned is not None else None
         return replace(env, fence=Fence(depth_max=fs.depth_max, range_max=fs.range_max, home=home))
 
+    def gain_problem(self, config: AutopilotConfig | None = None) -> str | None:
+        """A sentence when the gains of the law flown (for `config`: the law it would fly) admit
+        no speed the mission envelope allows (38); None for the baseline."""
+        if config is None:
+            params, env = self.law_params(), self.config.mission
+        else:
+            params = getattr(self.controller_for(config), "params", None)
+            params, env = (params if isinstance(params, ControllerParams) else None), config.mission
+        return env.speed_problem(max_admissible_speed(params)) if params is not None else None
+
     def mission_valid(self) -> bool:
         return bool(self.runner.items) or self.trajectory is not None
 
@@ -207,6 +217,8 @@ class Supervisor:
         params = self.law_params()
         if speed is not None and params is not None:
             problems += [f"{v.message} ({speed:g} m/s)" for v in check_gain_conditions(params, speed)]
+        if (gains := self.gain_problem()) is not None:
+            problems.append(gains)
         depth_max = self.config.failsafes.depth_max
         if not stale and depth_max > 0 and self.view.frame.xi[2] > depth_max:
             problems.append(f"{self.view.frame.xi[2]:.2f} m deep, beyond {PARAM['failsafe.depth_max'].mavlink} "

@@ -62,6 +62,9 @@ class QuietVehicle:
     def max_ref_speed(self):
         return None
 
+    def gain_problem(self, config):
+        return None
+
     def gcs_lost(self, why):
         pass
 

@@ -79,6 +79,9 @@ class Vehicle:
     def max_ref_speed(self):
         return self._speed
 
+    def gain_problem(self, config):
+        return None
+
     def gcs_lost(self, why):
         pass
 
@@ -558,6 +561,13 @@ def assert_references_finite(sup, t: float) -> None:
 
 @budget(ci=40)
 @given(start=prefix, script=st.lists(steps, min_size=1, max_size=10))
+# The 10^5 campaign's find: gains that admit less than the envelope's least speed, set armed in
+# STANDBY (no reference speed to check them against), then RTL: the envelope raised ValueError.
+@example(start=(("command", M.MAV_CMD_COMPONENT_ARM_DISARM, [1.0]),
+                ("command", M.MAV_CMD_DO_SET_MODE, [float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 2])),
+         script=[("command", M.MAV_CMD_DO_SET_MODE, [float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 0.0]),
+                 ("param", M.MAVLink_param_set_message(1, 1, b"CTL_KP1", 1.0, M.MAV_PARAM_TYPE_REAL32)),
+                 ("command", M.MAV_CMD_NAV_RETURN_TO_LAUNCH, [])])
 @guarded
 def test_fuzz_supervisor_behind_the_service_never_flies_a_non_finite_reference(start, script):
     """Arm, modes, mission start, speed changes, RTL, GUIDED targets and parameters with any

@@ -43,6 +43,9 @@ class Vehicle:
     def max_ref_speed(self):
         return 1.0
 
+    def gain_problem(self, config):
+        return None
+
     def gcs_lost(self, why):
         self.lost.append(why)
 

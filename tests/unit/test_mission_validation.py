@@ -108,6 +108,17 @@ def test_envelope_limited_by_gain_conditions():
         Envelope(cruise_speed=2.0)
 
 
+def test_envelope_cap_stops_at_the_least_speed_the_slowest_climb_needs():
+    floor = ENV.min_speed / math.cos(math.radians(ENV.max_climb_angle_deg))
+    assert ENV.least_max_speed == pytest.approx(floor, rel=1e-12)
+    for admitted in (0.05, -1.0, math.nan):             # gains that admit less, or nothing
+        e = ENV.limited_by(admitted)
+        assert e.max_speed == ENV.least_max_speed and e.min_speed <= e.cruise_speed <= e.max_speed
+    problem = ENV.speed_problem(0.05)
+    assert "(38)" in problem and "0.05 m/s" in problem and "mission.min_speed" in problem, problem
+    assert ENV.speed_problem(math.nan) is not None and ENV.speed_problem(ENV.least_max_speed) is None
+
+
 def test_items_past_the_fence_around_home_are_refused_naming_item_and_limit():
     from dataclasses import replace
 

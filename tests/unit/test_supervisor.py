@@ -14,6 +14,7 @@ from autopilot.control.controller import TrackingController
 from autopilot.control.reference import CircleReference
 from autopilot.frames import StateFrame
 from autopilot.guidance import PlanError
+from autopilot.links.gcs.params import ParamTable
 from autopilot.mission.items import GeodeticOrigin, Mission, waypoint_item
 from autopilot.mission.planning import InlinePlanner
 from autopilot.mission.progress import ProgressEvent, ProgressKind
@@ -238,6 +239,29 @@ def test_change_speed_is_bounded_by_38_and_replans():
     before = sup.core.reference
     assert sup.handle(ChangeSpeed(0.5)).accepted and sup.core.reference is not before
     assert abs(np.linalg.norm(sup.core.reference.sample(200.0).v) - 0.5) < 1e-6, "the loiter flies the new speed"
+
+
+def test_gains_that_admit_no_envelope_speed_refuse_arming_and_are_refused_armed():
+    """CTL_KP1 = 1 admits about 0.15 m/s by (38), below the 0.31 m/s that min_speed needs on the
+    steepest climb: no reference can meet it. Set disarmed: a warning, then arming is refused;
+    set armed (in STANDBY, no reference speed to check it against): refused, gains unchanged."""
+    sup, view, _ = make()
+    view.receive(sup, 0.0)
+    table = ParamTable(CONFIG)
+    weak = table.propose("CTL_KP1", 1.0, armed=False, max_ref_speed=None, gain_problem=sup.gain_problem)
+    assert weak.accepted and "(38)" in weak.reason and "arming will be refused" in weak.reason, weak
+    sup.apply_config(weak.config)
+    out = sup.handle(Arm())
+    assert not out.accepted and "(38)" in out.reason and "mission.min_speed" in out.reason, out
+    assert sup.envelope().max_speed == sup.config.mission.least_max_speed, "the envelope stays one that flies"
+    table = ParamTable(CONFIG)
+    sup.apply_config(CONFIG)
+    assert sup.handle(Arm()).accepted
+    refused = table.propose("CTL_KP1", 1.0, armed=True, max_ref_speed=sup.max_ref_speed(),
+                            gain_problem=sup.gain_problem)
+    assert not refused.accepted and "refused while armed" in refused.reason, refused
+    assert table.config is CONFIG and refused.value == table.value("CTL_KP1") != 1.0
+    assert sup.handle(ReturnToLaunch()).accepted and sup.mode is Mode.LOITER
 
 
 def test_guided_setpoints_only_in_guided_and_repeats_are_ignored():

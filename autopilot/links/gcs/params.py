@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from autopilot.config import AutopilotConfig
 from autopilot.config.reference import cell
@@ -113,11 +113,13 @@ class ParamTable:
         """Values that differ from the configuration file's (what persists)."""
         return {p.name: self.value(p.name) for p in PARAMS if self.value(p.name) != self.defaults[p.name]}
 
-    def propose(self, name: str, value: float, *, armed: bool, max_ref_speed: float | None) -> SetResult:
+    def propose(self, name: str, value: float, *, armed: bool, max_ref_speed: float | None,
+                gain_problem: Callable[[AutopilotConfig], str | None] | None = None) -> SetResult:
         """Check a PARAM_SET. Rejected: unknown name, NaN/inf, out of [min, max], not one of an
         enumeration's values, a broken cross-field rule, or — while armed — a violated gain
-        condition (19)/(38) for the reference speed in use. Accepted disarmed with a violated
-        condition comes with a warning: the pre-arm check will refuse to arm until it is fixed."""
+        condition (19)/(38) for the reference speed in use, or gains that admit no speed the
+        mission envelope allows (`gain_problem` of the candidate configuration). Accepted disarmed
+        with either comes with a warning: the pre-arm check will refuse to arm until it is fixed."""
         spec = BY_NAME.get(name)
         if spec is None:
             return SetResult(False, math.nan, self.config, f"unknown parameter {name!r}")
@@ -145,6 +147,10 @@ class ParamTable:
                                                           f"({max_ref_speed:g} m/s) while armed")
             if violations:
                 warning = f"{name}: {violations[0].message} ({max_ref_speed:g} m/s): arming will be refused"
+        if gain_problem is not None and (problem := gain_problem(candidate)) is not None:
+            if armed:
+                return SetResult(False, old, self.config, f"{name}: {problem}; refused while armed")
+            warning = warning or f"{name}: {problem}: arming will be refused"
         self.config = candidate
         return SetResult(True, self.value(name), candidate, warning)
 
