@@ -160,6 +160,16 @@ def test_events_and_mission_progress_go_out_as_mavlink():
         assert (current.seq, current.total, current.mission_state) == (3, 5, M.MISSION_STATE_ACTIVE)
 
 
+def test_statustext_is_ascii_with_the_symbols_spelt_out():
+    """pymavlink decodes STATUSTEXT as ASCII: a "°" sent as UTF-8 arrived as "��"."""
+    service, _, (a, _b), _ = make()
+    service.event(Event.warning("Arm refused: sup|v_r| ≤ 0.154 m/s by (38), on a 15° climb; |ξ̃| 5 µs — Ĵ×2"))
+    chunks = a.of("STATUSTEXT")
+    assert all(len(c.text) == 50 for c in chunks[:-1]) and len(chunks) == 2, [c.text for c in chunks]
+    assert "".join(c.text for c in chunks) == \
+        "Arm refused: sup|v_r| <= 0.154 m/s by (38), on a 15 deg climb; |xi| 5 us - Jx2"
+
+
 def test_gcs_heartbeat_loss_and_regain_reach_the_vehicle_once_each():
     service, vehicle, (a, _), _ = make()
     hb = wire(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))

@@ -23,6 +23,7 @@ from __future__ import annotations
 import logging
 import math
 import struct
+import unicodedata
 from pathlib import Path
 from typing import Callable, Protocol
 
@@ -81,9 +82,25 @@ MISSION_MESSAGES = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM
                               "MISSION_SET_CURRENT"})
 
 
+_ASCII = str.maketrans({"°": " deg", "·": "*", "×": "x", "≤": "<=", "≥": ">=", "≠": "!=", "≈": "~", "—": "-",
+                        "–": "-", "−": "-", "→": "->", "←": "<-", "…": "...", "±": "+/-", "µ": "u", "²": "^2",
+                        "³": "^3", "√": "sqrt", "‖": "|", "ξ": "xi", "Ω": "Omega", "ω": "omega", "Γ": "Gamma",
+                        "γ": "gamma", "θ": "theta", "ψ": "psi", "φ": "phi", "α": "alpha", "β": "beta",
+                        "δ": "delta", "Δ": "Delta", "σ": "sigma", "τ": "tau", "λ": "lambda", "ε": "eps",
+                        "κ": "kappa", "π": "pi"})
+
+
+def ascii_text(text: str) -> str:
+    """STATUSTEXT's text is ASCII to pymavlink (it decodes it as ASCII: "15°" shows as "15��")
+    and to most ground tools: symbols spelt out, accents and combining marks dropped, "?" for
+    anything else. Also no chunk boundary can then split a character."""
+    spelt = unicodedata.normalize("NFKD", text.translate(_ASCII))
+    return "".join(c for c in spelt if not unicodedata.combining(c)).encode("ascii", "replace").decode("ascii")
+
+
 def statustext_messages(severity: int, text: str) -> list:
     """One STATUSTEXT, or MAVLink 2 chunks (id, chunk_seq) for text longer than 50 characters."""
-    data = text.encode("utf-8", "replace")
+    data = ascii_text(text).encode("ascii")
     if len(data) <= STATUSTEXT_LEN:
         return [M.MAVLink_statustext_message(severity, data, 0, 0)]
     ident = (hash(text) & 0xFFFE) + 1
