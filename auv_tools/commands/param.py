@@ -1,11 +1,13 @@
 """`auv param list [PATTERN] | get NAME | set NAME VALUE`: the vehicle's parameters (REAL32)
 over the MAVLink parameter protocol. A rejected set (out of range, breaking the gain
-conditions while armed) exits 1 with the value the vehicle kept and its reason."""
+conditions while armed) exits 1 with the value the vehicle kept and its reason; an accepted
+one the vehicle warns about (arming will be refused) prints its WARNING on stderr."""
 
 from __future__ import annotations
 
 import argparse
 import fnmatch
+import time
 
 from autopilot.argtypes import finite_float
 from auv_tools.commands._vehicle import add_link_options, progress_bar, stderr, with_vehicle
@@ -61,7 +63,12 @@ def run_get(args) -> int:
 
 def run_set(args) -> int:
     def action(client):
+        t0 = time.monotonic()
         value = client.param_set(args.name, args.value, timeout=args.timeout)
+        client.listen(0.2)                 # an accepted value's WARNING follows its echo (docs/gcs.md)
         print(f"{args.name}  {value:.9g}")
+        for text in client.telemetry.texts_since(t0):
+            if text.startswith("WARNING"):
+                stderr.print(f"auv param set: {text}", markup=False)
 
     return with_vehicle("param set", args, action)
