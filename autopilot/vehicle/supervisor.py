@@ -61,6 +61,12 @@ LIMIT_EXITS = FAILSAFE_EXITS | {Mode.SURFACE}
 _ACTION_KEY = {Limit.DEPTH: "depth_action", Limit.RANGE: "range_action", Limit.LOSS_OF_CONTROL: "loc_action"}
 
 
+def _law_params(controller) -> ControllerParams | None:
+    """The paper-law parameters of a controller; None for the baseline."""
+    params = getattr(controller, "params", None)
+    return params if isinstance(params, ControllerParams) else None
+
+
 @dataclass(eq=False)
 class _Planning:
     """A mission plan being built: from which item, of which mission (the object in force when
@@ -145,8 +151,7 @@ class Supervisor:
     def law_params(self) -> ControllerParams | None:
         """The paper-law parameters of the controller flown (the profile's, not config.controller's,
         when `tuned` flies); None for the baseline, which has no gain condition (38)."""
-        params = getattr(self.core.controller, "params", None)
-        return params if isinstance(params, ControllerParams) else None
+        return _law_params(self.core.controller)
 
     def envelope(self) -> Envelope:
         """The mission envelope, its speed capped by what (38) admits for the controller flown,
@@ -163,8 +168,7 @@ class Supervisor:
         if config is None:
             params, env = self.law_params(), self.config.mission
         else:
-            params = getattr(self.controller_for(config), "params", None)
-            params, env = (params if isinstance(params, ControllerParams) else None), config.mission
+            params, env = _law_params(self.controller_for(config)), config.mission
         return env.speed_problem(max_admissible_speed(params)) if params is not None else None
 
     def mission_valid(self) -> bool:
