@@ -112,6 +112,10 @@ def test_mavproxy_loads_a_mission_downloads_parameters_arms_and_sets_the_mode(ve
         mp.expect("ARMED", 15, mark)
         mark = mp.send("mode 1")                    # our AUTO = custom mode 1
         mp.expect("DO_SET_MODE: ACCEPTED", 15, mark)
+        # The vehicle's own word, as MAVProxy shows it: in lockstep at full speed the 5-item survey
+        # can be flown and the vehicle loitering (mission complete) before another client asks.
+        mp.expect("mode STANDBY -> AUTO", 15, mark)
+        mp.expect("mission item 1 reached", 60, mark)
     finally:
         mp.close()
 
@@ -119,7 +123,7 @@ def test_mavproxy_loads_a_mission_downloads_parameters_arms_and_sets_the_mode(ve
     from auv_tools.gcs.client import GcsClient
     with GcsClient(vehicle.gcs_url, timeout=10) as client:
         client.wait_heartbeat()
-        assert client.telemetry.mode() == "auto", f"mode after `mode 1`: {client.telemetry.mode()}"
+        assert client.telemetry.mode() in ("auto", "loiter"), f"flying the survey or, done, loitering: {client.telemetry.mode()}"
         held = client.mission_download()
     assert len(held) == len(items), f"vehicle holds {len(held)} items, MAVProxy loaded {len(items)}"
     for want, got in zip(items, held):
