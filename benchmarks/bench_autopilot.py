@@ -2,13 +2,15 @@
 two processes on loopback (auv_tools/sitl_pair.py), the paper scenario.
 
 (a) Lockstep speed: simulated seconds per wall second of the 200 s paper scenario at
-    --speed max, MAVLink and Zenoh, blocking and busy-polled (--busy-poll on both processes),
-    interleaved, --repeats each; the ratio is the simulator's own (simulated time / wall time
+    --speed max, MAVLink and Zenoh, each waiting three ways (both processes alike): lockstep's
+    default 500 µs poll window ("mavlink", "zenoh"), sleeping at once ("-sleep":
+    --poll-window-us 0) and busy-polled ("-busy": --busy-poll), interleaved, --repeats each; the ratio is the simulator's own (simulated time / wall time
     of its loop, start-up excluded) and the whole flight's wall time including both processes'
     start-up is shown beside it. Each repeat also measures the floor (benchmarks/bench_floor.py:
-    a bare ODOMETRY ↔ HIL_ACTUATOR_CONTROLS ping-pong between two processes, blocking and
-    busy-polled): "of floor" is a flight's speed over the floor's ceiling (period / mean round
-    trip: what a lockstep doing nothing else would reach) of the same mode, medians of the same run.
+    a bare ODOMETRY ↔ HIL_ACTUATOR_CONTROLS ping-pong between two processes, waiting the same
+    three ways): "of floor" is a flight's speed over the ceiling (period / mean round trip: what
+    a lockstep doing nothing else would reach) of the floor that waits as it does, medians of
+    the same run.
 (b) Real time: --rt-duration s of real-time flight over MAVLink with the inner loop at 400 Hz,
     --rt-short s for every other row (100 Hz, and the "before" rows); a temporary copy of the
     autopilot config with [rates] inner_hz and [realtime] changed. Once with --rt-args (default
@@ -22,7 +24,7 @@ two processes on loopback (auv_tools/sitl_pair.py), the paper scenario.
     --floor-duration s.
 
     .venv/bin/python benchmarks/bench_autopilot.py                          # 200 s x 3 each, real time
-    .venv/bin/python benchmarks/bench_autopilot.py --skip-realtime --links mavlink,zenoh   # blocking only
+    .venv/bin/python benchmarks/bench_autopilot.py --skip-realtime --links mavlink,zenoh   # the defaults only
     .venv/bin/python benchmarks/bench_autopilot.py --skip-lockstep --rt-duration 600   # the 10-minute run
     .venv/bin/python benchmarks/bench_autopilot.py --duration 20 --repeats 1 --rt-duration 10 --rt-short 10 \
         --floor-duration 10                                                  # quick
@@ -54,13 +56,21 @@ from auv_tools.sitl_pair import ChildFailed, Flight, FlightSpec
 RATIO = re.compile(r"auv-sim: stopped .* at t=([\d.]+) s after \d+ steps, ([\d.]+) s wall \(x([\d.]+)\)")
 
 
-LINKS = ("mavlink", "zenoh", "mavlink-busy", "zenoh-busy")
+LINKS = ("mavlink", "zenoh", "mavlink-sleep", "zenoh-sleep", "mavlink-busy", "zenoh-busy")
+WAITS = {"": ([], "window"), "-sleep": (["--poll-window-us", "0"], "blocking"), "-busy": (["--busy-poll"], "busy")}
+"""A link's suffix → both processes' flags, and the floor (bench_floor mode) that waits alike."""
 FLOOR_COUNT = 2000      # round trips per floor measurement
 
 
+def wait_of(link: str) -> tuple[str, str]:
+    """(transport, suffix) of a --links name."""
+    transport, _, suffix = link.partition("-")
+    return transport, f"-{suffix}" if suffix else ""
+
+
 def lockstep_once(link: str, duration: float, out: Path) -> dict:
-    transport, busy = link.removesuffix("-busy"), link.endswith("-busy")
-    extra = ["--busy-poll"] if busy else []
+    transport, suffix = wait_of(link)
+    extra = WAITS[suffix][0]
     spec = FlightSpec(transport=transport, duration=duration, log=out / f"ls_{link}.auvlog", status_interval=1.0,
                       sim_args=extra, autopilot_args=extra)
     wall0 = time.monotonic()
@@ -271,7 +281,7 @@ def main(argv=None) -> int:
             links = [name for name in args.links.split(",") if name]
             if unknown := set(links) - set(LINKS):
                 ap.error(f"--links: unknown {', '.join(sorted(unknown))} (choose from {', '.join(LINKS)})")
-            modes = sorted({"busy" if link.endswith("-busy") else "blocking" for link in links})
+            modes = sorted({WAITS[wait_of(link)[1]][1] for link in links})
             floors: dict[str, list[dict]] = {mode: [] for mode in modes}
             results: dict[str, list[dict]] = {link: [] for link in links}
             for i in range(args.repeats):
@@ -298,7 +308,7 @@ def main(argv=None) -> int:
                   "whole flight wall s, median (start-up included) |\n|---|---|---|---|---|---|")
             for link, rs in results.items():
                 ratios = [r["ratio"] for r in rs]
-                mode = "busy" if link.endswith("-busy") else "blocking"
+                mode = WAITS[wait_of(link)[1]][1]
                 print(f"| {link} | {len(rs)} × {args.duration:g} s | {statistics.median(ratios):.1f} "
                       f"({min(ratios):.1f}–{max(ratios):.1f}) | {statistics.median(ratios) / ceiling[mode]:.2f} | "
                       f"{statistics.median(r['loop_wall'] for r in rs):.1f} | "

@@ -7,7 +7,10 @@ carrying the same time_usec and sends it back; this process parses the answer. B
 lockstep at `--rate` Hz could reach if it cost nothing else: period / mean round trip (a
 lockstep's speed is the mean of its steps: on a loaded machine the tail counts), and period / p50.
 
-- blocking: both ends sleep in recv (the default of auv-sim run and auv-autopilot);
+- blocking: both ends sleep in recv (auv-sim run and auv-autopilot with --poll-window-us 0);
+- window: both ends poll the non-blocking socket for up to 500 µs (POLL_WINDOW_US), yielding
+  the CPU between reads, then sleep in select, with the same back-off (PollWindow) as
+  lockstep's default poll window;
 - busy: both sockets non-blocking, polled in a spin that yields the CPU (sched_yield) between
   reads, as --busy-poll does: on an idle core the yield returns at once, on a loaded machine it
   lets the other end (and everyone else) run instead of spinning out its time slice.
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import select
 import socket
 import subprocess
 import sys
@@ -27,21 +31,33 @@ import time
 
 import numpy as np
 
+from autopilot.links.vehicle_bus import POLL_WINDOW_US, PollWindow
 from autopilot.mav import mavlink2
 
-MODES = ("blocking", "busy")
+MODES = ("blocking", "window", "busy")
 NAN21 = [float("nan")] + [0.0] * 20
 ZERO12 = [0.0] * 12
 
 
-def _recv(sock: socket.socket, busy: bool) -> bytes:
-    if not busy:
-        return sock.recv(2048)
-    while True:
+def _recvfrom(sock: socket.socket, mode: str, window: PollWindow) -> tuple[bytes, tuple]:
+    """The next datagram, waiting as `mode` says (the socket is blocking only in "blocking")."""
+    if mode == "blocking":
+        return sock.recvfrom(2048)
+
+    def take():
         try:
-            return sock.recv(2048)
+            return sock.recvfrom(2048)
         except BlockingIOError:
+            return None
+
+    while (got := take()) is None:
+        if mode == "busy":
             os.sched_yield()
+        elif (got := window.wait(take, float("inf"))) is not None:
+            return got
+        else:
+            select.select([sock], [], [])
+    return got
 
 
 def _codec(component: int) -> mavlink2.MAVLink:
@@ -53,22 +69,14 @@ def _codec(component: int) -> mavlink2.MAVLink:
 def echo(port: int, mode: str) -> int:
     """Child: answer every ODOMETRY on 127.0.0.1:`port` with a HIL_ACTUATOR_CONTROLS, until a
     datagram of one byte."""
-    busy = mode == "busy"
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", port))
-    sock.setblocking(not busy)
+    sock.setblocking(mode == "blocking")
     mav = _codec(mavlink2.MAV_COMP_ID_AUTOPILOT1)
     controls = [0.5, 0.1, -0.1, 0.0] + ZERO12
+    window = PollWindow(POLL_WINDOW_US * 1e-6)
     while True:
-        if busy:
-            while True:
-                try:
-                    data, peer = sock.recvfrom(2048)
-                    break
-                except BlockingIOError:
-                    os.sched_yield()
-        else:
-            data, peer = sock.recvfrom(2048)
+        data, peer = _recvfrom(sock, mode, window)
         if len(data) == 1:
             return 0
         for m in mav.parse_buffer(data) or ():
@@ -80,7 +88,6 @@ def echo(port: int, mode: str) -> int:
 
 def ping_pong(mode: str, count: int, warm_up: int = 300) -> np.ndarray:
     """Round trips (s) of `count` ODOMETRY → HIL_ACTUATOR_CONTROLS exchanges with a child."""
-    busy = mode == "busy"
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
@@ -101,13 +108,14 @@ def ping_pong(mode: str, count: int, warm_up: int = 300) -> np.ndarray:
                 if time.monotonic() > deadline:
                     raise RuntimeError("the echo process did not answer within 30 s") from None
         sock.settimeout(None)
-        sock.setblocking(not busy)
+        sock.setblocking(mode == "blocking")
         samples = np.empty(count)
+        window = PollWindow(POLL_WINDOW_US * 1e-6)
         for k in range(-warm_up, count):
             t0 = time.perf_counter()
             sock.send(_odometry(mav, k + warm_up + 1, q))
             while True:
-                msgs = mav.parse_buffer(_recv(sock, busy)) or ()
+                msgs = mav.parse_buffer(_recvfrom(sock, mode, window)[0]) or ()
                 if any(m.get_msgId() == mavlink2.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS and
                        m.time_usec == k + warm_up + 1 for m in msgs):
                     break
@@ -144,7 +152,7 @@ def floor(mode: str, count: int, rate: float = 100.0) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--count", type=int, default=3000, help="round trips per mode (default 3000)")
-    ap.add_argument("--mode", choices=MODES, action="append", help="blocking, busy (default both)")
+    ap.add_argument("--mode", choices=MODES, action="append", help="blocking, window, busy (default all)")
     ap.add_argument("--rate", type=float, default=100.0, help="lockstep rate the speed-up is given for (Hz)")
     args = ap.parse_args(argv)
     print("| floor | round trips | p50 µs | p99 µs | mean µs | lockstep ceiling at %g Hz (mean; p50) |\n"

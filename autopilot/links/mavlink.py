@@ -38,7 +38,7 @@ from autopilot.mav import mavlink2, mavutil
 
 from autopilot.frames import ActuatorFrame, StateFrame
 from autopilot.links.faults import FaultSpec, FaultyWire
-from autopilot.links.vehicle_bus import Transport
+from autopilot.links.vehicle_bus import PollWindow, Transport
 
 ESTIMATOR_TYPE_SIM_LOCKSTEP = 0xF0
 ESTIMATOR_TYPE_REALTIME = mavlink2.MAV_ESTIMATOR_TYPE_NAIVE
@@ -141,10 +141,10 @@ class MavlinkTransport(Transport):
     role therefore sends one HEARTBEAT on opening so a udpin vehicle learns its address."""
 
     def __init__(self, url: str, role: str, vehicle_id: int = 1, faults: FaultSpec | None = None,
-                 busy_poll: bool = False):
+                 busy_poll: bool = False, poll_window: float = 0.0):
         """`busy_poll`: recv waits by polling the non-blocking socket in a spin (one core) that
         yields the CPU between reads, instead of sleeping in select: no wake-up latency, for the
-        fastest lockstep."""
+        fastest lockstep. `poll_window` (s): recv polls so for at most this long, then sleeps."""
         if role not in ("vehicle", "autopilot"):
             raise ValueError(f"role must be 'vehicle' or 'autopilot', got {role!r}")
         if not 1 <= vehicle_id <= 255:
@@ -153,6 +153,7 @@ class MavlinkTransport(Transport):
         self.role = role
         self.vehicle_id = vehicle_id
         self.busy_poll = busy_poll
+        self._window = PollWindow(poll_window) if poll_window > 0.0 and not busy_poll else None
         self.stats = {key: 0 for key in STAT_KEYS}
         component = VEHICLE_COMPONENT if role == "vehicle" else AUTOPILOT_COMPONENT
         _check_port_free(url)
@@ -240,33 +241,39 @@ class MavlinkTransport(Transport):
     def recv(self, timeout: float) -> StateFrame | ActuatorFrame | None:
         """The next valid frame for this end, waiting at most `timeout` s; None on timeout."""
         self._heartbeat()
-        deadline = None
+        frame = self._take()
+        if frame is not None or timeout <= 0.0:
+            return frame
+        deadline = time.monotonic() + timeout
+        if self._window is not None:
+            frame = self._window.wait(self._take, deadline)
+            if frame is not None:
+                return frame
+        while (remaining := deadline - time.monotonic()) > 0.0:
+            self._heartbeat()
+            if self.busy_poll:
+                os.sched_yield()    # an idle core returns at once; a loaded one runs the other end meanwhile
+            else:
+                try:
+                    select.select([self._conn.fd], [], [],
+                                  min(remaining, max(0.0, self._heartbeat_due - time.monotonic())))
+                except (OSError, ValueError):
+                    if self._closed:
+                        return None
+                    raise
+            frame = self._take()
+            if frame is not None:
+                return frame
+        return None
+
+    def _take(self) -> StateFrame | ActuatorFrame | None:
+        """The next valid frame already received or readable now, without waiting."""
         while True:
             while self._pending:
                 frame = self._decode(self._pending.pop(0))
                 if frame is not None:
                     return frame
-            if self._read_available():
-                continue
-            if deadline is None:
-                deadline = time.monotonic() + max(0.0, timeout)
-                remaining = max(0.0, timeout)
-            else:
-                remaining = deadline - time.monotonic()
-            if remaining <= 0.0:
-                return None
-            self._heartbeat()
-            if self.busy_poll:
-                os.sched_yield()    # an idle core returns at once; a loaded one runs the other end meanwhile
-                continue
-            try:
-                ready, _, _ = select.select([self._conn.fd], [], [],
-                                            min(remaining, max(0.0, self._heartbeat_due - time.monotonic())))
-            except (OSError, ValueError):
-                if self._closed:
-                    return None
-                raise
-            if not ready and time.monotonic() >= deadline:
+            if not self._read_available():
                 return None
 
     def _read_available(self) -> bool:

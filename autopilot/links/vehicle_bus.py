@@ -7,8 +7,87 @@ A transport carries the frames of autopilot.frames: `StateFrame` from the vehicl
 from __future__ import annotations
 
 import abc
+import os
+import time
+from typing import Callable, TypeVar
 
 from autopilot.frames import ActuatorFrame, StateFrame
+
+POLL_WINDOW_US = 500.0
+"""Lockstep's default poll window (µs): before sleeping on the vehicle link, an end polls it this
+long, yielding the CPU between reads. On an idle machine the other end's next frame comes
+40–100 µs after ours over MAVLink and 250–400 µs over Zenoh (docs/BENCHMARKS.md, "Lockstep
+speed"), so nearly every step's frame is caught without a sleep and its wake-up, which costs
+more than the frame itself."""
+POLL_WINDOW_MAX_US = 10_000.0      # longer than a 100 Hz step: that is --busy-poll
+POLL_WINDOW_HELP = (f"lockstep: poll the vehicle link for up to US µs (yielding the CPU) before sleeping on it, "
+                    f"so the other end's answer is caught without a wake-up; backs off while the window misses "
+                    f"(default {POLL_WINDOW_US:g}; 0 sleeps at once; at most {POLL_WINDOW_MAX_US:g})")
+MAX_BACKOFF = 1024      # waits: after many misses in a row, one window in this many
+PREEMPTED = 300e-6      # s between two polls: another task had the core (a poll takes ~5 µs; a
+                        # thread of ours taking the GIL meanwhile, tens; a time slice, milliseconds)
+T = TypeVar("T")
+
+
+class PollWindow:
+    """Poll, then sleep, with a back-off. A wait polls until `begin(now)`'s end; `caught()` when
+    the frame came in that time, `missed()` when the end passed and the caller must sleep.
+    After a miss the next waits sleep at once, 1, 2, 4 … up to MAX_BACKOFF of them as misses
+    continue, and each catch halves that. A poll that finds it lost its core meanwhile
+    (another task ran) is a miss too: on a busy machine the other end is often not running, a
+    spin only takes a core from it and delays this end's own answer (a sleeping end is run as
+    soon as the frame wakes it, a polling one waits its turn), so the windows become rare
+    there; on an idle machine nearly every step is caught."""
+
+    __slots__ = ("window", "_skip", "_backoff", "_clock")
+
+    def __init__(self, window: float, clock: Callable[[], float] = time.monotonic):
+        self.window = window        # s; 0: always sleep at once
+        self._clock = clock
+        self._skip = 0              # waits left that sleep at once
+        self._backoff = 0           # waits the next miss skips
+
+    def begin(self, now: float) -> float:
+        """The end (s, same clock as `now`) of this wait's polling: `now` when it sleeps at once."""
+        if self._skip:
+            self._skip -= 1
+            return now
+        return now + self.window
+
+    def caught(self) -> None:
+        self._backoff //= 2
+
+    def missed(self) -> None:
+        self._backoff = min(max(1, 2 * self._backoff), MAX_BACKOFF)
+        self._skip = self._backoff
+
+    def wait(self, take: Callable[[], T | None], deadline: float) -> T | None:
+        """Poll `take()` (a frame, or None while nothing is there) until this window's end, at
+        most `deadline` (on the window's clock, time.monotonic); None when it passed: the caller sleeps then. A poll
+        that finds it lost the core for a while (another task ran) counts as a miss: on a busy
+        machine the spin only delays the other end."""
+        clock = self._clock
+        now = clock()
+        window_end = self.begin(now)
+        end = min(window_end, deadline)
+        if end <= now:
+            return None
+        before = now
+        while True:
+            frame = take()
+            after = clock()
+            if after - before > PREEMPTED:
+                self.missed()
+                return frame
+            if frame is not None:
+                self.caught()
+                return frame
+            if after >= end:
+                if end == window_end:       # not cut short by the caller's deadline
+                    self.missed()
+                return None
+            os.sched_yield()        # an idle core returns at once; a loaded one runs the other end meanwhile
+            before = after
 
 
 class Transport(abc.ABC):

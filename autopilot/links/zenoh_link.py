@@ -68,7 +68,7 @@ import zenoh
 
 from autopilot.frames import ActuatorFrame, StateFrame
 from autopilot.links.faults import FaultSpec, FaultyWire
-from autopilot.links.vehicle_bus import Transport
+from autopilot.links.vehicle_bus import PollWindow, Transport
 
 VERSION = 2
 STATE_STRUCT = struct.Struct("<BBB5xq13d")
@@ -243,10 +243,12 @@ class ZenohTransport(Transport):
     """One end of the vehicle bus over Zenoh; `role` is "vehicle" or "autopilot"."""
 
     def __init__(self, url: str, role: str, vehicle_id: int = 1, faults: FaultSpec | None = None,
-                 zenoh_config: str | os.PathLike | None = None, busy_poll: bool = False):
+                 zenoh_config: str | os.PathLike | None = None, busy_poll: bool = False,
+                 poll_window: float = 0.0):
         """`busy_poll`: samples wait in Zenoh's own ring channel and recv takes them from there
         in a spin (one core): no Python callback on Zenoh's thread, no wake-up through the
-        socket pair; fileno() is then None (nothing to watch)."""
+        socket pair; fileno() is then None (nothing to watch). `poll_window` (s): recv polls the queue
+        for at most this long before sleeping on the socket pair."""
         if role not in ("vehicle", "autopilot"):
             raise ValueError(f"Zenoh link role must be 'vehicle' or 'autopilot', not {role!r}")
         if not isinstance(vehicle_id, int) or vehicle_id < 0:
@@ -286,6 +288,7 @@ class ZenohTransport(Transport):
         self._publisher = self._session.declare_publisher(
             pub_key, express=True, congestion_control=zenoh.CongestionControl.BLOCK)
         self.busy_poll = busy_poll
+        self._window = PollWindow(poll_window) if poll_window > 0.0 and not busy_poll else None
         if busy_poll:
             self._subscriber = self._session.declare_subscriber(sub_key, zenoh.handlers.RingChannel(QUEUE_LENGTH))
         else:
@@ -342,6 +345,10 @@ class ZenohTransport(Transport):
             self._rsock.recv(1)
             return self._queue.popleft()
 
+    def _pop_queued(self) -> StateFrame | ActuatorFrame | None:
+        """`_pop` when the queue holds a frame; a poll of an empty queue takes no lock."""
+        return self._pop() if self._queue else None
+
     def _spin(self, timeout: float) -> StateFrame | ActuatorFrame | None:
         """Busy-poll: the next valid sample of the ring channel, spinning at most `timeout` s."""
         try_recv = self._subscriber.try_recv
@@ -374,6 +381,10 @@ class ZenohTransport(Transport):
         if frame is not None or timeout <= 0:
             return frame
         deadline = time.monotonic() + timeout
+        if self._window is not None:    # sched_yield releases the GIL: Zenoh's thread queues the sample meanwhile
+            frame = self._window.wait(self._pop_queued, deadline)
+            if frame is not None:
+                return frame
         while (remaining := deadline - time.monotonic()) > 0:
             select.select([self._rsock], [], [], remaining)
             frame = self._pop()

@@ -89,6 +89,7 @@ class AppOptions:
     zenoh_config: Path | None = None   # Zenoh's own configuration (authentication) under the session
     lockstep: bool = False
     busy_poll: bool = False            # spin on the vehicle link instead of sleeping (one core; fastest lockstep)
+    poll_window: float = 0.0           # s, lockstep: poll the vehicle link this long after a state before sleeping
     vehicle_id: int = 1
     arm: bool = False
     log_path: Path | None = None
@@ -131,7 +132,8 @@ class AutopilotApp:
         fs = config.failsafes
         self.link = VehicleLink(StateInput(period=config.rates.control_dt), self.wall, clock,
                                 lockstep=options.lockstep, link_timeout=fs.link_timeout,
-                                stale_timeout=fs.stale_state_timeout)
+                                stale_timeout=fs.stale_state_timeout,
+                                poll_window=0.0 if options.busy_poll else options.poll_window)
         g = config.geodetic
         store = MissionStore(options.mission_store) if options.mission_store is not None else None
         self.runner = MissionRunner(store, lambda: self.supervisor.envelope(),
@@ -220,9 +222,10 @@ class AutopilotApp:
         self.ground.watch()
         if not self.opt.busy_poll:
             self.link.watch()
+        poll = f", poll window {self.link.poll_window * 1e6:g} us" if self.link.poll_window else ""
         self.emit(Event(f"autopilot up: {self.opt.transport} {self.opt.vehicle_link}, "
                         f"{'lockstep' if self.opt.lockstep else 'real time'}"
-                        f"{', busy-polled' if self.opt.busy_poll else ''}, "
+                        f"{', busy-polled' if self.opt.busy_poll else ''}{poll}, "
                         f"{self.config.rates.control_hz:g}/{self.config.rates.inner_hz:g} Hz outer/inner, "
                         f"profile {self.config.profile}, mission {self.mission.name if self.mission else 'none'}"
                         + (f", faults {self.opt.faults}" if self.opt.faults else "")))

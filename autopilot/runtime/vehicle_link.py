@@ -17,6 +17,7 @@ runs the loops on it. The link is the supervisor's `VehicleView`.
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import os
 import time
@@ -25,7 +26,7 @@ from typing import Callable
 import numpy as np
 
 from autopilot.frames import ActuatorFrame, StateFrame
-from autopilot.links.vehicle_bus import Transport
+from autopilot.links.vehicle_bus import PollWindow, Transport
 from autopilot.runtime.clock import Clock, Watchdog
 from autopilot.vehicle.state_input import StateInput, Verdict
 
@@ -37,8 +38,12 @@ BUSY_SLICE = 1e-3   # s of busy-polling between two turns of the event loop
 
 class VehicleLink:
     def __init__(self, state_input: StateInput, wall: Clock, clock: Clock, *,
-                 lockstep: bool, link_timeout: float, stale_timeout: float):
+                 lockstep: bool, link_timeout: float, stale_timeout: float, poll_window: float = 0.0):
+        """`poll_window` (s, lockstep): after a state, `poll` keeps reading this long for the next one
+        (at most BUSY_SLICE in all) before it returns to the event loop's sleep."""
         self.transport: Transport | None = None    # set by `attach` once the link is opened
+        self.poll_window = poll_window if lockstep else 0.0
+        self._window = PollWindow(self.poll_window) if self.poll_window > 0.0 else None
         self._wall = wall
         self.state_input = state_input
         self.lockstep = lockstep
@@ -120,14 +125,20 @@ class VehicleLink:
     def poll(self) -> None:
         """Take every frame readable now. Also called from housekeeping while the link is silent:
         the transport sends its keep-alive from recv (MAVLink HEARTBEAT, 1 Hz), so a udpin vehicle
-        that starts after us (or restarts) learns our address."""
+        that starts after us (or restarts) learns our address. In lockstep with a poll window it
+        keeps reading for the window after each state, so the next one, due as soon as the vehicle
+        has stepped, is taken without the event loop's sleep and wake-up."""
         transport = self.transport
-        while True:
-            frame = transport.recv(0.0)
-            if frame is None:
-                break
+        take = functools.partial(transport.recv, 0.0)
+        slice_end = None
+        frame = take()
+        while frame is not None:
             if isinstance(frame, StateFrame):
                 self._on_frame(frame)
+            frame = take()
+            if frame is None and self._window is not None:
+                slice_end = slice_end or time.monotonic() + BUSY_SLICE
+                frame = self._window.wait(take, slice_end)
         fd = transport.fileno()
         if self._watching and fd != self._fd:  # tcpin: the listening socket became the accepted connection
             self._watch(fd)

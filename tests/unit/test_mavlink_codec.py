@@ -5,7 +5,9 @@ bad CRCs included)."""
 
 from __future__ import annotations
 
+import itertools
 import math
+import socket
 from unittest import mock
 
 import numpy as np
@@ -15,6 +17,7 @@ from pymavlink.dialects.v20 import common as M
 from autopilot.frames import ActuatorFrame, StateFrame
 from autopilot.links import mavlink as mavlink_link
 from autopilot.links.mavlink import ESTIMATOR_TYPE_REALTIME, ESTIMATOR_TYPE_SIM_LOCKSTEP, HIL_FLAG_LOCKSTEP, MavlinkTransport
+from autopilot.links.vehicle_bus import PollWindow
 
 NAN21 = [math.nan] + [0.0] * 20
 
@@ -35,10 +38,10 @@ class _Conn:
         pass
 
 
-def end(role: str) -> tuple[MavlinkTransport, _Conn]:
+def end(role: str, **options) -> tuple[MavlinkTransport, _Conn]:
     conn = _Conn()
     with mock.patch.object(mavlink_link.mavutil, "mavlink_connection", lambda *a, **k: conn):
-        return MavlinkTransport("tcp:codec:0", role, vehicle_id=3), conn
+        return MavlinkTransport("tcp:codec:0", role, vehicle_id=3, **options), conn
 
 
 def states(rng):
@@ -148,3 +151,23 @@ def test_a_signed_frame_takes_pymavlinks_path_to_the_same_frame():
     frame, stats = _fast("autopilot", signed)
     unsigned, _ = _fast("autopilot", vehicle.encode_state(f))
     assert stats["rx"] == 1 and _same(frame, unsigned)
+
+
+def test_a_poll_window_reads_until_the_frame_comes_before_any_sleep():
+    """recv polls for the window before it would sleep in select (here on a socket that never
+    becomes readable, so a sleep would end in recv's timeout, without the frame)."""
+    vehicle, _ = end("vehicle")
+    autopilot, conn = end("autopilot")
+    ticks = itertools.count(0.0, 5e-6)
+    autopilot._window = PollWindow(1.0, clock=lambda: next(ticks))   # 5 µs a poll: never preempted
+    frame = next(states(np.random.default_rng(5)))
+    conn.chunks = [b""] * 5 + [vehicle.encode_state(frame)]
+    quiet, _other = socket.socketpair()
+    conn.fd = quiet.fileno()
+    try:
+        got = autopilot.recv(0.2)
+    finally:
+        quiet.close()
+        _other.close()
+    assert got is not None and got.time_usec == frame.time_usec
+    assert not conn.chunks
