@@ -7,10 +7,10 @@ two processes on loopback (auv_tools/sitl_pair.py), the paper scenario.
     --poll-window-us 0) and busy-polled ("-busy": --busy-poll), interleaved, --repeats each; the ratio is the simulator's own (simulated time / wall time
     of its loop, start-up excluded) and the whole flight's wall time including both processes'
     start-up is shown beside it. Each repeat also measures the floor (benchmarks/bench_floor.py:
-    a bare ODOMETRY ↔ HIL_ACTUATOR_CONTROLS ping-pong between two processes, waiting the same
-    three ways): "of floor" is a flight's speed over the ceiling (period / mean round trip: what
-    a lockstep doing nothing else would reach) of the floor that waits as it does, medians of
-    the same run.
+    a bare state ↔ actuator ping-pong between two processes on the same link, MAVLink or Zenoh,
+    waiting the same three ways): "of floor" is a flight's speed over the ceiling (period / mean
+    round trip: what a lockstep doing nothing else would reach) of the floor of its link that
+    waits as it does, medians of the same run.
 (b) Real time: --rt-duration s of real-time flight over MAVLink with the inner loop at 400 Hz,
     --rt-short s for every other row (100 Hz, and the "before" rows); a temporary copy of the
     autopilot config with [rates] inner_hz and [realtime] changed. Once with --rt-args (default
@@ -66,6 +66,12 @@ def wait_of(link: str) -> tuple[str, str]:
     """(transport, suffix) of a --links name."""
     transport, _, suffix = link.partition("-")
     return transport, f"-{suffix}" if suffix else ""
+
+
+def floor_of(link: str) -> tuple[str, str]:
+    """The floor a --links name is measured against: (transport, bench_floor mode)."""
+    transport, suffix = wait_of(link)
+    return transport, WAITS[suffix][1]
 
 
 def lockstep_once(link: str, duration: float, out: Path) -> dict:
@@ -281,14 +287,13 @@ def main(argv=None) -> int:
             links = [name for name in args.links.split(",") if name]
             if unknown := set(links) - set(LINKS):
                 ap.error(f"--links: unknown {', '.join(sorted(unknown))} (choose from {', '.join(LINKS)})")
-            modes = sorted({WAITS[wait_of(link)[1]][1] for link in links})
-            floors: dict[str, list[dict]] = {mode: [] for mode in modes}
+            floors: dict[tuple[str, str], list[dict]] = {floor_of(link): [] for link in links}
             results: dict[str, list[dict]] = {link: [] for link in links}
             for i in range(args.repeats):
-                for mode in modes:
-                    f = floor(mode, FLOOR_COUNT)
-                    floors[mode].append(f)
-                    print(f"# floor {mode} #{i}: p50 {f['p50_us']:.0f} µs, p99 {f['p99_us']:.0f} µs, "
+                for transport, mode in floors:
+                    f = floor(mode, FLOOR_COUNT, link=transport)
+                    floors[transport, mode].append(f)
+                    print(f"# floor {transport} {mode} #{i}: p50 {f['p50_us']:.0f} µs, p99 {f['p99_us']:.0f} µs, "
                           f"mean {f['mean_us']:.0f} µs (x{f['ratio']:.0f} at 100 Hz)", file=sys.stderr, flush=True)
                 for link in links:
                     r = lockstep_once(link, args.duration, out)
@@ -298,19 +303,19 @@ def main(argv=None) -> int:
             print("\n| floor (same run) | measurements | round trip p50 µs, median (min–max) | p99 µs, median | "
                   "mean µs, median | ceiling at 100 Hz (period / mean), median |\n|---|---|---|---|---|---|")
             ceiling = {}
-            for mode, fs in floors.items():
+            for (transport, mode), fs in floors.items():
                 p50 = [f["p50_us"] for f in fs]
-                ceiling[mode] = statistics.median(f["ratio"] for f in fs)
-                print(f"| {mode} | {len(fs)} × {FLOOR_COUNT} | {statistics.median(p50):.0f} ({min(p50):.0f}–{max(p50):.0f}) | "
+                ceiling[transport, mode] = statistics.median(f["ratio"] for f in fs)
+                print(f"| {transport} {mode} | {len(fs)} × {FLOOR_COUNT} | {statistics.median(p50):.0f} "
+                      f"({min(p50):.0f}–{max(p50):.0f}) | "
                       f"{statistics.median(f['p99_us'] for f in fs):.0f} | {statistics.median(f['mean_us'] for f in fs):.0f} | "
-                      f"×{ceiling[mode]:.0f} |")
+                      f"×{ceiling[transport, mode]:.0f} |")
             print("\n| link | flights | simulated s / wall s, median (min–max) | of floor | loop wall s, median | "
                   "whole flight wall s, median (start-up included) |\n|---|---|---|---|---|---|")
             for link, rs in results.items():
                 ratios = [r["ratio"] for r in rs]
-                mode = WAITS[wait_of(link)[1]][1]
                 print(f"| {link} | {len(rs)} × {args.duration:g} s | {statistics.median(ratios):.1f} "
-                      f"({min(ratios):.1f}–{max(ratios):.1f}) | {statistics.median(ratios) / ceiling[mode]:.2f} | "
+                      f"({min(ratios):.1f}–{max(ratios):.1f}) | {statistics.median(ratios) / ceiling[floor_of(link)]:.2f} | "
                       f"{statistics.median(r['loop_wall'] for r in rs):.1f} | "
                       f"{statistics.median(r['flight_wall'] for r in rs):.1f} |")
         if not args.skip_realtime:
