@@ -4,8 +4,8 @@ two processes on loopback (auv_tools/sitl_pair.py), the paper scenario.
 (a) Lockstep speed: simulated seconds per wall second of the 200 s paper scenario at
     --speed max, MAVLink and Zenoh, each waiting three ways (both processes alike): lockstep's
     default 500 µs poll window ("mavlink", "zenoh"), sleeping at once ("-sleep":
-    --poll-window-us 0) and busy-polled ("-busy": --busy-poll), interleaved, --repeats each; the ratio is the simulator's own (simulated time / wall time
-    of its loop, start-up excluded) and the whole flight's wall time including both processes'
+    --poll-window-us 0) and busy-polled ("-busy": --busy-poll), interleaved, --repeats each;
+    the ratio is the simulator's own (simulated time / wall time of its loop, start-up excluded) and the whole flight's wall time including both processes'
     start-up is shown beside it. Each repeat also measures the floor (benchmarks/bench_floor.py:
     a bare state ↔ actuator ping-pong between two processes on the same link, MAVLink or Zenoh,
     waiting the same three ways): "of floor" is a flight's speed over the ceiling (period / mean
@@ -315,7 +315,8 @@ def main(argv=None) -> int:
             for link, rs in results.items():
                 ratios = [r["ratio"] for r in rs]
                 print(f"| {link} | {len(rs)} × {args.duration:g} s | {statistics.median(ratios):.1f} "
-                      f"({min(ratios):.1f}–{max(ratios):.1f}) | {statistics.median(ratios) / ceiling[floor_of(link)]:.2f} | "
+                      f"({min(ratios):.1f}–{max(ratios):.1f}) | "
+                      f"{statistics.median(ratios) / ceiling[floor_of(link)]:.2f} | "
                       f"{statistics.median(r['loop_wall'] for r in rs):.1f} | "
                       f"{statistics.median(r['flight_wall'] for r in rs):.1f} |")
         if not args.skip_realtime:

@@ -30,7 +30,8 @@ def open_transport(kind: str, url: str, role: Role, *, vehicle_id: int = 1,
         raise ValueError("a Zenoh configuration file goes with the zenoh transport only")
     if kind == "mavlink":
         from autopilot.links.mavlink import MavlinkTransport
-        return MavlinkTransport(url, role, vehicle_id=vehicle_id, faults=faults, busy_poll=busy_poll, poll_window=poll_window)
+        return MavlinkTransport(url, role, vehicle_id=vehicle_id, faults=faults, busy_poll=busy_poll,
+                                poll_window=poll_window)
     if kind == "zenoh":
         from autopilot.links.zenoh_link import ZenohTransport
         return ZenohTransport(url, role, vehicle_id=vehicle_id, faults=faults, zenoh_config=zenoh_config,

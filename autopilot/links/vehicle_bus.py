@@ -63,9 +63,9 @@ class PollWindow:
 
     def wait(self, take: Callable[[], T | None], deadline: float) -> T | None:
         """Poll `take()` (a frame, or None while nothing is there) until this window's end, at
-        most `deadline` (on the window's clock, time.monotonic); None when it passed: the caller sleeps then. A poll
-        that finds it lost the core for a while (another task ran) counts as a miss: on a busy
-        machine the spin only delays the other end."""
+        most `deadline` (on the window's clock, time.monotonic); None when it passed: the caller
+        sleeps then. A poll that finds it lost the core for a while (another task ran) ends the
+        wait as a miss."""
         clock = self._clock
         now = clock()
         window_end = self.begin(now)

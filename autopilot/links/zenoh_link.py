@@ -247,8 +247,8 @@ class ZenohTransport(Transport):
                  poll_window: float = 0.0):
         """`busy_poll`: samples wait in Zenoh's own ring channel and recv takes them from there
         in a spin (one core): no Python callback on Zenoh's thread, no wake-up through the
-        socket pair; fileno() is then None (nothing to watch). `poll_window` (s): recv polls the queue
-        for at most this long before sleeping on the socket pair."""
+        socket pair; fileno() is then None (nothing to watch). `poll_window` (s): recv polls the
+        queue for at most this long before sleeping on the socket pair."""
         if role not in ("vehicle", "autopilot"):
             raise ValueError(f"Zenoh link role must be 'vehicle' or 'autopilot', not {role!r}")
         if not isinstance(vehicle_id, int) or vehicle_id < 0:
@@ -381,7 +381,7 @@ class ZenohTransport(Transport):
         if frame is not None or timeout <= 0:
             return frame
         deadline = time.monotonic() + timeout
-        if self._window is not None:    # sched_yield releases the GIL: Zenoh's thread queues the sample meanwhile
+        if self._window is not None:    # its sched_yield releases the GIL: Zenoh's thread queues meanwhile
             frame = self._window.wait(self._pop_queued, deadline)
             if frame is not None:
                 return frame

@@ -47,8 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--busy-poll", action="store_true",
                     help="with --lockstep: poll the vehicle link in a spin instead of sleeping until a frame comes: "
                          "the fastest lockstep, at the cost of one core kept busy (with auv-sim run --busy-poll)")
-    ap.add_argument("--poll-window-us", type=bounded_float(0.0, POLL_WINDOW_MAX_US, "us"), default=None, metavar="US",
-                    help=POLL_WINDOW_HELP)
+    ap.add_argument("--poll-window-us", type=bounded_float(0.0, POLL_WINDOW_MAX_US, "us"), default=None,
+                    metavar="US", help=POLL_WINDOW_HELP)
     ap.add_argument("--vehicle", default=DEFAULT_VEHICLE_NAME, metavar="NAME|FILE",
                     help="the vehicle flown: a name of config/vehicles/ (paper, remus100) or a vehicle file; "
                          "its [vehicle] table names the autopilot configuration and the profiles "
@@ -114,8 +114,8 @@ def main(argv=None) -> int:
               "event loop, which a spin would hold for up to 1 ms at a time)", file=sys.stderr)
         return 2
     if args.poll_window_us is not None and (args.busy_poll or not args.lockstep):
-        print("auv-autopilot: --poll-window-us goes with --lockstep and without --busy-poll (which polls without end)",
-              file=sys.stderr)
+        print("auv-autopilot: --poll-window-us goes with --lockstep and without --busy-poll "
+              "(which polls without end)", file=sys.stderr)
         return 2
     sysid = args.sysid if args.sysid is not None else args.vehicle_id
     try:
@@ -189,7 +189,7 @@ def main(argv=None) -> int:
     options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, faults=args.faults,
                          zenoh_config=args.zenoh_config,
                          lockstep=args.lockstep, busy_poll=args.busy_poll,
-                         poll_window=(POLL_WINDOW_US if args.poll_window_us is None else args.poll_window_us) * 1e-6,
+                         poll_window=1e-6 * (POLL_WINDOW_US if args.poll_window_us is None else args.poll_window_us),
                          vehicle_id=args.vehicle_id, arm=args.arm, log_path=args.log,
                          status_interval=args.status_interval, duration=args.duration,
                          gcs_urls=(args.gcs or ([] if args.gcs_trusted else [DEFAULT_GCS_URL])) + args.gcs_trusted,

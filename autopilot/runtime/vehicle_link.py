@@ -39,8 +39,8 @@ BUSY_SLICE = 1e-3   # s of busy-polling between two turns of the event loop
 class VehicleLink:
     def __init__(self, state_input: StateInput, wall: Clock, clock: Clock, *,
                  lockstep: bool, link_timeout: float, stale_timeout: float, poll_window: float = 0.0):
-        """`poll_window` (s, lockstep): after a state, `poll` keeps reading this long for the next one
-        (at most BUSY_SLICE in all) before it returns to the event loop's sleep."""
+        """`poll_window` (s, lockstep): after a state, `poll` keeps reading this long for the next
+        one (at most BUSY_SLICE in all) before it returns to the event loop's sleep."""
         self.transport: Transport | None = None    # set by `attach` once the link is opened
         self.poll_window = poll_window if lockstep else 0.0
         self._window = PollWindow(self.poll_window) if self.poll_window > 0.0 else None
