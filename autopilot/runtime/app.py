@@ -194,6 +194,7 @@ class AutopilotApp:
         last_zero = 0.0
         while not self._stop.is_set():
             await asyncio.sleep(HOUSEKEEPING_PERIOD)
+            await self.scheduler.after_tick(HOUSEKEEPING_PERIOD)  # the status line: in the slack after a tick
             if self.link.link_age() > SILENT_POLL_AFTER:
                 self.link.poll()
             now = time.monotonic()

@@ -162,9 +162,8 @@ class GroundSegment:
                     s.named["xi_err"] = float(np.linalg.norm(np.asarray(f.xi) - r.reference.xi))
             if r.diag is not None:
                 s.named["alpha_r"] = r.diag["alpha_r"]
-        stats = self.scheduler.stats()
-        s.named["late_p99"] = float(max(st.lateness_p99 for st in stats) * 1e6)
-        s.named["overruns"] = float(sum(st.overruns for st in stats))
+        s.named["late_p99"] = self.scheduler.lateness_p99() * 1e6
+        s.named["overruns"] = float(self.scheduler.overruns())
         c = link.state_input.counters
         s.drop_rate = c.lost / max(1, c.lost + c.accepted)
         s.errors_comm = c.invalid + int(link.stats.get("malformed", 0))
@@ -202,6 +201,7 @@ class GroundSegment:
             if self._tlog is not None:
                 self._tlog.flush()
             await asyncio.sleep(POLL_PERIOD)
+            await self.scheduler.after_tick(POLL_PERIOD)     # in real time: in the slack after a tick
 
     def close(self) -> None:
         loop = asyncio.get_running_loop()

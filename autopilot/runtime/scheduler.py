@@ -50,6 +50,7 @@ from autopilot.runtime.clock import AsyncioTimer, Clock, LockstepClock, Timer, W
 
 SPIN_S = 1.5e-3           # s before a deadline at which asyncio's timer gives way to spinning
 HISTORY = 8192            # ticks of lateness / work time kept for the statistics
+P99_EVERY = HISTORY // 32  # ticks between two computations of telemetry's lateness p99
 _EPS = 1e-9               # s: lockstep deadlines within this of a frame time count as reached
 
 
@@ -111,6 +112,7 @@ class _Loop:
         self.ticks = self.overruns = self.missed = 0
         self._lateness = np.zeros(HISTORY)
         self._work = np.zeros(HISTORY)
+        self._p99 = (-P99_EVERY, 0.0)             # (ticks when computed, lateness p99)
 
     def deadline(self, k: int) -> float:
         return self.start + k * self.period
@@ -164,6 +166,18 @@ class _Loop:
         if self.period is not None and t > self.start + self.k * self.period + _EPS:
             self.overruns += 1
 
+    def lateness_p99(self) -> float:
+        """The p99 of the recent lateness (s), as stats() has it, computed again only after
+        P99_EVERY more ticks: every telemetry cycle asks for it (~12 a second), a percentile of
+        HISTORY samples costs ~0.2 ms of the event loop that the loops' deadlines share, and
+        1/32 of the samples moves it little."""
+        at, p99 = self._p99
+        if self.ticks - at >= P99_EVERY or self.ticks < at:
+            n = min(self.ticks, HISTORY)
+            p99 = float(np.percentile(self._lateness[:n], 99)) if n else 0.0
+            self._p99 = (self.ticks, p99)
+        return p99
+
     def stats(self) -> LoopStats:
         n = min(self.ticks, HISTORY)
         if n == 0:
@@ -194,6 +208,18 @@ class _Scheduler:
     def stats(self) -> tuple[LoopStats, ...]:
         return tuple(loop.stats() for loop in self._loops)
 
+    async def after_tick(self, timeout: float) -> None:
+        """Return right after the next round of ticks, or after `timeout` s: work that must not
+        hold up a deadline starts there (ArduPilot's scheduler runs its tasks in what is left of
+        the fast loop's period). Lockstep: at once, the ticks follow the frames."""
+
+    def lateness_p99(self) -> float:
+        """The largest of the loops' lateness p99 (s), from `_Loop.lateness_p99`: telemetry's."""
+        return max((loop.lateness_p99() for loop in self._loops), default=0.0)
+
+    def overruns(self) -> int:
+        return sum(loop.overruns for loop in self._loops)
+
     def counters(self, index: int) -> tuple[int, int]:
         """(overruns, missed) of the `index`-th loop added: what a per-tick log row needs,
         without the percentiles of stats()."""
@@ -206,6 +232,11 @@ class _Scheduler:
 
     def notify_state(self, t: float) -> None:
         """A fresh state frame with vehicle time `t` s arrived."""
+
+
+def _wake(waiter: asyncio.Future) -> None:
+    if not waiter.done():
+        waiter.set_result(None)
 
 
 class RealTimeScheduler(_Scheduler):
@@ -221,6 +252,19 @@ class RealTimeScheduler(_Scheduler):
         super().__init__(clock or WallClock())
         self.spin, self.busy, self.gc_freeze = spin, busy, gc_freeze
         self.timer = timer if timer is not None else AsyncioTimer()
+        self._after: list[asyncio.Future] = []     # after_tick's waiters, woken after each round
+
+    async def after_tick(self, timeout: float) -> None:
+        """Right after the next round of ticks, so the caller has the rest of the period before the
+        next deadline (a GCS telemetry cycle takes ~1 ms: started at random it would delay a tick
+        by up to that); after `timeout` s at the latest (the scheduler stopped, or not started)."""
+        waiter = asyncio.get_running_loop().create_future()
+        self._after.append(waiter)
+        handle = asyncio.get_running_loop().call_later(timeout, _wake, waiter)
+        try:
+            await waiter
+        finally:
+            handle.cancel()
 
     def add(self, name: str, period: float | None, callback: Callable[[Tick], None]) -> None:
         if period is None:
@@ -249,6 +293,10 @@ class RealTimeScheduler(_Scheduler):
                 for loop in self._loops:     # in the order added: at a shared instant the outer first
                     if loop.next_deadline() <= woke:
                         loop.tick(self.clock.now(), self.clock, due_at=woke)
+                if self._after:
+                    for waiter in self._after:
+                        _wake(waiter)
+                    self._after.clear()
         finally:
             self.timer.close()
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from autopilot.runtime.clock import LockstepClock, WallClock, Watchdog
-from autopilot.runtime.scheduler import LockstepScheduler, RealTimeScheduler, Tick
+from autopilot.runtime.scheduler import P99_EVERY, LockstepScheduler, RealTimeScheduler, Tick
 
 
 def run_for(sched: RealTimeScheduler, seconds: float, start: float | None = None) -> None:
@@ -306,3 +306,70 @@ def test_stats_are_the_percentiles_of_the_rings_with_or_without_work():
     work = realtime._loops[0]._work[:realtime._loops[0].ticks]
     assert lockstep.stats()[0].work_max == 0.0 and work.min() < work.max(), "both ways of stats are taken"
     assert lockstep.stats()[0].lateness_p99 > 0.0 and realtime.stats()[0].lateness_max > 0.0
+
+
+def test_telemetry_lateness_p99_is_stats_p99_recomputed_every_p99_every_ticks():
+    """The snapshot's p99 is stats()' own at the ticks it is computed, and held in between
+    (its percentile is what made every 10 Hz telemetry cycle cost ~1 ms of the event loop)."""
+    sched = LockstepScheduler(LockstepClock())
+    sched.add("outer", 0.01, lambda t: None)
+    sched.add("inner", 0.005, lambda t: None)
+    frames = iter(np.cumsum(np.random.default_rng(2).uniform(0.004, 0.012, 20 * P99_EVERY)))
+    sched.notify_state(next(frames))
+    first = sched.lateness_p99()
+    assert first == max(s.lateness_p99 for s in sched.stats())
+    seen = {first}
+    for _ in range(P99_EVERY // 2):
+        sched.notify_state(next(frames))
+    assert sched.lateness_p99() == first, "recomputed before P99_EVERY more ticks"
+    for _ in range(10 * P99_EVERY):
+        sched.notify_state(next(frames))
+        seen.add(sched.lateness_p99())
+    assert len(seen) > 1, "never recomputed"
+    for loop in sched._loops:           # at a recomputation it is the stats' figure, exactly
+        loop._p99 = (loop.ticks - P99_EVERY, 0.0)
+    assert sched.lateness_p99() == max(s.lateness_p99 for s in sched.stats())
+    assert sched.overruns() == sum(s.overruns for s in sched.stats())
+
+
+class YieldingClock(SlowReadClock):
+    """SlowReadClock whose timer lets the event loop run other tasks while it 'sleeps'."""
+
+    async def sleep_until(self, t: float) -> None:
+        await asyncio.sleep(0)
+        self.t = max(self.t, t)
+
+
+def test_after_tick_wakes_right_after_each_round_of_ticks_and_times_out_without_one():
+    """The GCS cycle and the status line wait for after_tick, so they start in the slack
+    after a round, never just before a deadline."""
+    clock = YieldingClock(1e-5)
+    sched = RealTimeScheduler(clock, spin=0.0, timer=clock)
+    events: list[str] = []
+    sched.add("outer", 0.01, lambda t: events.append("outer") or (t.index >= 20 and sched.stop()))
+    sched.add("inner", 0.0025, lambda t: events.append("inner"))
+
+    async def background():
+        while not sched._stopped.is_set():
+            await sched.after_tick(timeout=10.0)
+            events.append("after")
+
+    async def main():
+        task = asyncio.create_task(background())
+        await sched.run(0.0)
+        await asyncio.wait_for(task, 1.0)
+
+    asyncio.run(main())
+    assert events.count("after") >= 70, events
+    for i, e in enumerate(events):
+        if e == "after":
+            assert events[i - 1] in ("outer", "inner"), f"woke at {i} not right after a tick: {events[i - 3:i + 1]}"
+            assert events[i - 1] != "after"
+
+    async def stopped():
+        t0 = time.monotonic()
+        await RealTimeScheduler().after_tick(timeout=0.02)
+        return time.monotonic() - t0
+
+    assert 0.015 < asyncio.run(stopped()) < 1.0, "after_tick with no round did not return at its timeout"
+    assert asyncio.run(asyncio.wait_for(LockstepScheduler(LockstepClock()).after_tick(10.0), 0.5)) is None
