@@ -265,6 +265,8 @@ class RealTimeScheduler(_Scheduler):
             await waiter
         finally:
             handle.cancel()
+            if waiter in self._after:       # timed out or cancelled before a round: not kept
+                self._after.remove(waiter)
 
     def add(self, name: str, period: float | None, callback: Callable[[Tick], None]) -> None:
         if period is None:

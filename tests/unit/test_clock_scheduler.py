@@ -373,3 +373,13 @@ def test_after_tick_wakes_right_after_each_round_of_ticks_and_times_out_without_
 
     assert 0.015 < asyncio.run(stopped()) < 1.0, "after_tick with no round did not return at its timeout"
     assert asyncio.run(asyncio.wait_for(LockstepScheduler(LockstepClock()).after_tick(10.0), 0.5)) is None
+
+
+def test_after_tick_keeps_no_waiter_that_timed_out():
+    async def waits():
+        sched = RealTimeScheduler()
+        for _ in range(5):
+            await sched.after_tick(timeout=0.001)
+        return sched._after
+
+    assert asyncio.run(waits()) == []
