@@ -57,6 +57,7 @@ from autopilot.vehicle.state_input import StateInput
 from autopilot.vehicle.supervisor import Supervisor
 
 log = logging.getLogger("auv.autopilot")
+PLANNER_WARM_WAIT = 10.0      # s the loops wait at start for the planning worker's warm-up plan
 HOUSEKEEPING_PERIOD = 0.05    # s wall: link polling while silent, link-lost zeros, status lines
 SILENT_POLL_AFTER = 0.2       # s wall without a frame after which housekeeping polls the link
 ZERO_PERIOD = 0.1             # s wall between zero frames while the link is lost
@@ -210,6 +211,8 @@ class AutopilotApp:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self._stop.set)
         self._warm_up()
+        if isinstance(self.planner, ProcessPlanner):
+            self.planner.wait_warm(PLANNER_WARM_WAIT)
         self.link.attach(open_transport(self.opt.transport, self.opt.vehicle_link, "autopilot",
                                         vehicle_id=self.opt.vehicle_id, faults=self.opt.faults,
                                         zenoh_config=self.opt.zenoh_config, busy_poll=self.opt.busy_poll))

@@ -17,7 +17,7 @@ import asyncio
 import itertools
 import multiprocessing
 import os
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.connection import Connection
 
@@ -83,6 +83,12 @@ class ProcessPlanner:
         self._progress: dict[int, PlanProgress] = {}    # ticket → whom to tell, while it runs
         self._reading = None                            # the loop the pipe is watched on
         self.warm = self._pool.submit(run_job, warm_up_job(envelope))
+
+    def wait_warm(self, timeout: float) -> None:
+        """Block until the warm-up plan is back, `timeout` s at most. Its result is unpickled on
+        the executor's own thread, which takes the GIL from the loops meanwhile: arriving just
+        after they start, it made a ~20 ms stall (docs/BENCHMARKS.md, "Real time", run 5)."""
+        wait([self.warm], timeout)      # late or failed: the first real plan finds out
 
     def _start(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(max_workers=1, mp_context=self._context, initializer=_worker_init,

@@ -6,6 +6,8 @@ is cancelled there, or delivered and dropped by the supervisor: test_background_
 from __future__ import annotations
 
 import asyncio
+import time
+from concurrent.futures import Future
 
 import numpy as np
 
@@ -59,3 +61,21 @@ def test_the_worker_plans_reports_progress_and_carries_errors_back():
 async def _until(condition) -> None:
     while not condition():
         await asyncio.sleep(0.01)
+
+
+def test_wait_warm_returns_once_the_warm_up_plan_is_back_or_at_its_timeout():
+    """The app waits for the warm-up plan before its loops start (a result unpickled on the
+    executor's thread right after they start stalled them ~20 ms)."""
+    planner = ProcessPlanner(CONFIG.mission)
+    try:
+        t0 = time.monotonic()
+        planner.wait_warm(120.0)
+        assert planner.warm.done() and planner.warm.exception() is None
+        assert time.monotonic() - t0 < 60.0
+    finally:
+        planner.close()
+    never = ProcessPlanner.__new__(ProcessPlanner)
+    never.warm = Future()
+    t0 = time.monotonic()
+    never.wait_warm(0.05)
+    assert 0.04 < time.monotonic() - t0 < 5.0 and not never.warm.done()
