@@ -11,9 +11,9 @@ import signal
 import sys
 from pathlib import Path
 
-from autopilot.argtypes import bounded_float, positive_float, speed_factor
+from autopilot.argtypes import positive_float, speed_factor
 from autopilot.links.faults import FAULTS_HELP, fault_spec
-from autopilot.links.vehicle_bus import POLL_WINDOW_HELP, POLL_WINDOW_MAX_US, POLL_WINDOW_US
+from autopilot.links.vehicle_bus import add_poll_window_argument, poll_window_from
 from autopilot.config_io import ConfigError
 
 EXIT_INPUT = 1
@@ -82,8 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--busy-poll", action="store_true",
                      help="wait for setpoints by polling the link in a spin instead of sleeping: the fastest "
                           "lockstep, at the cost of one core kept busy (with auv-autopilot --busy-poll)")
-    run.add_argument("--poll-window-us", type=bounded_float(0.0, POLL_WINDOW_MAX_US, "us"), default=None, metavar="US",
-                     help=POLL_WINDOW_HELP)
+    add_poll_window_argument(run)
     run.add_argument("--speed", type=speed_factor, default=None, metavar="FACTOR|max",
                      help="simulated seconds per wall second (default: max with --lockstep, 1 otherwise)")
     run.add_argument("--rate", type=positive_float, default=100.0, metavar="HZ",
@@ -137,9 +136,10 @@ def cmd_run(args) -> int:
     if not 1 <= args.vehicle_id <= 255:
         print(f"auv-sim run: --vehicle-id must be in 1..255, got {args.vehicle_id}", file=sys.stderr)
         return EXIT_USAGE
-    if args.poll_window_us is not None and (args.busy_poll or not args.lockstep):
-        print("auv-sim run: --poll-window-us goes with --lockstep and without --busy-poll (which polls without end)",
-              file=sys.stderr)
+    try:
+        window = poll_window_from(args.lockstep, args.busy_poll, args.poll_window_us)
+    except ValueError as exc:
+        print(f"auv-sim run: {exc}", file=sys.stderr)
         return EXIT_USAGE
     speed = args.speed if args.speed is not None or args.lockstep else 1.0
     try:
@@ -151,7 +151,7 @@ def cmd_run(args) -> int:
         print(f"auv-sim run: {exc}", file=sys.stderr)
         return EXIT_USAGE
     model, scenario = _load(args)
-    transport = _open(args)
+    transport = _open(args, window)
     if transport is None:
         return EXIT_USAGE
 
@@ -163,8 +163,8 @@ def cmd_run(args) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     sitl = Sitl(model, scenario, transport, config)
     mode = ("lockstep" if config.lockstep else "real time") + (", busy-polled" if args.busy_poll else "")
-    if _poll_window(args):
-        mode += f", poll window {_poll_window(args):g} us"
+    if window:
+        mode += f", poll window {window * 1e6:g} us"
     pace = "max" if config.speed is None else f"x{config.speed:g}"
     print(f"auv-sim: vehicle {args.vehicle_id} ({model.name}) on {args.transport} {args.link}, {mode}, speed {pace}, "
           f"{config.rate_hz:g} Hz state, physics {config.physics_hz:g} Hz, epoch {sitl.epoch}, "
@@ -184,20 +184,13 @@ def cmd_run(args) -> int:
     return 0
 
 
-def _poll_window(args) -> float:
-    """The poll window in µs: lockstep's default or --poll-window-us; none in real time or busy-polled."""
-    if not args.lockstep or args.busy_poll:
-        return 0.0
-    return POLL_WINDOW_US if args.poll_window_us is None else args.poll_window_us
-
-
-def _open(args):
+def _open(args, poll_window: float):
     from autopilot.links.factory import open_transport
 
     try:
         return open_transport(args.transport, args.link, "vehicle", vehicle_id=args.vehicle_id, faults=args.faults,
                               zenoh_config=args.zenoh_config, busy_poll=args.busy_poll,
-                              poll_window=_poll_window(args) * 1e-6)
+                              poll_window=poll_window)
     except ImportError as exc:
         print(f"auv-sim run: the {args.transport} transport is not available ({exc})", file=sys.stderr)
     except OSError as exc:

@@ -11,6 +11,7 @@ import os
 import time
 from typing import Callable, TypeVar
 
+from autopilot.argtypes import bounded_float
 from autopilot.frames import ActuatorFrame, StateFrame
 
 POLL_WINDOW_US = 500.0
@@ -23,6 +24,24 @@ POLL_WINDOW_MAX_US = 10_000.0      # longer than a 100 Hz step: that is --busy-p
 POLL_WINDOW_HELP = (f"lockstep: poll the vehicle link for up to US µs (yielding the CPU) before sleeping on it, "
                     f"so the other end's answer is caught without a wake-up; backs off while the window misses "
                     f"(default {POLL_WINDOW_US:g}; 0 sleeps at once; at most {POLL_WINDOW_MAX_US:g})")
+
+
+def add_poll_window_argument(parser) -> None:
+    """`--poll-window-us`, the same on auv-sim run and auv-autopilot."""
+    parser.add_argument("--poll-window-us", type=bounded_float(0.0, POLL_WINDOW_MAX_US, "us"), default=None,
+                        metavar="US", help=POLL_WINDOW_HELP)
+
+
+def poll_window_from(lockstep: bool, busy_poll: bool, us: float | None) -> float:
+    """The window (s) a command line asks for: `us` or lockstep's default; none in real time or
+    busy-polled. ValueError when `us` is given where it would do nothing."""
+    if us is not None and (busy_poll or not lockstep):
+        raise ValueError("--poll-window-us goes with --lockstep and without --busy-poll (which polls without end)")
+    if not lockstep or busy_poll:
+        return 0.0
+    return 1e-6 * (POLL_WINDOW_US if us is None else us)
+
+
 MAX_BACKOFF = 1024      # waits: after many misses in a row, one window in this many
 PREEMPTED = 300e-6      # s between two polls: another task had the core (a poll takes ~5 µs; a
                         # thread of ours taking the GIL meanwhile, tens; a time slice, milliseconds)

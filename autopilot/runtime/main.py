@@ -8,7 +8,6 @@ import logging
 import sys
 from pathlib import Path
 
-from autopilot.argtypes import bounded_float
 from autopilot.config import PROFILES, ConfigError, load_autopilot_config
 from autopilot.config.profiles import PROFILE_PARAM, profiles_for
 from autopilot.config.state_dir import legacy_files, start_report, state_files
@@ -17,7 +16,7 @@ from autopilot.links.faults import FAULTS_HELP, fault_spec
 from autopilot.links.gcs.link import DEFAULT_GCS_URL
 from autopilot.links.gcs.signing import SigningError, SigningSetup, TimestampStore, load_key
 from autopilot.links.gcs.params import PROFILE_SPEC, ParamTable, load_saved_parameters
-from autopilot.links.vehicle_bus import POLL_WINDOW_HELP, POLL_WINDOW_MAX_US, POLL_WINDOW_US
+from autopilot.links.vehicle_bus import add_poll_window_argument, poll_window_from
 from autopilot.mission.trajectory_file import load_trajectory_mission
 from autopilot.runtime import realtime
 from autopilot.runtime.app import AppOptions, AutopilotApp
@@ -47,8 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--busy-poll", action="store_true",
                     help="with --lockstep: poll the vehicle link in a spin instead of sleeping until a frame comes: "
                          "the fastest lockstep, at the cost of one core kept busy (with auv-sim run --busy-poll)")
-    ap.add_argument("--poll-window-us", type=bounded_float(0.0, POLL_WINDOW_MAX_US, "us"), default=None,
-                    metavar="US", help=POLL_WINDOW_HELP)
+    add_poll_window_argument(ap)
     ap.add_argument("--vehicle", default=DEFAULT_VEHICLE_NAME, metavar="NAME|FILE",
                     help="the vehicle flown: a name of config/vehicles/ (paper, remus100) or a vehicle file; "
                          "its [vehicle] table names the autopilot configuration and the profiles "
@@ -113,9 +111,10 @@ def main(argv=None) -> int:
         print("auv-autopilot: --busy-poll goes with --lockstep (in real time the loops' deadlines need the "
               "event loop, which a spin would hold for up to 1 ms at a time)", file=sys.stderr)
         return 2
-    if args.poll_window_us is not None and (args.busy_poll or not args.lockstep):
-        print("auv-autopilot: --poll-window-us goes with --lockstep and without --busy-poll "
-              "(which polls without end)", file=sys.stderr)
+    try:
+        poll_window = poll_window_from(args.lockstep, args.busy_poll, args.poll_window_us)
+    except ValueError as exc:
+        print(f"auv-autopilot: {exc}", file=sys.stderr)
         return 2
     sysid = args.sysid if args.sysid is not None else args.vehicle_id
     try:
@@ -189,7 +188,7 @@ def main(argv=None) -> int:
     options = AppOptions(vehicle_link=args.vehicle_link, transport=args.transport, faults=args.faults,
                          zenoh_config=args.zenoh_config,
                          lockstep=args.lockstep, busy_poll=args.busy_poll,
-                         poll_window=1e-6 * (POLL_WINDOW_US if args.poll_window_us is None else args.poll_window_us),
+                         poll_window=poll_window,
                          vehicle_id=args.vehicle_id, arm=args.arm, log_path=args.log,
                          status_interval=args.status_interval, duration=args.duration,
                          gcs_urls=(args.gcs or ([] if args.gcs_trusted else [DEFAULT_GCS_URL])) + args.gcs_trusted,
