@@ -156,11 +156,11 @@ def _zenoh_end(url: str, role: str):
     """(session, publisher, FIFO subscriber) of one end, as ZenohTransport declares them."""
     import zenoh
 
-    from autopilot.links.zenoh_link import key_expressions, session_config
+    from autopilot.links.zenoh_link import key_expressions, open_session, session_config
 
     state_key, actuators_key = key_expressions(1)
     pub_key, sub_key = (state_key, actuators_key) if role == "vehicle" else (actuators_key, state_key)
-    session = zenoh.open(session_config(url, role))
+    session = open_session(session_config(url, role))
     pub = session.declare_publisher(pub_key, express=True, congestion_control=zenoh.CongestionControl.BLOCK)
     return session, pub, session.declare_subscriber(sub_key, zenoh.handlers.FifoChannel(256))
 

@@ -82,6 +82,15 @@ QUEUE_LENGTH = 256          # frames; the oldest is dropped (and counted) when f
 CONNECT_RETRY_INIT_MS = 50  # first reconnect attempt after a failed connect
 CONNECT_RETRY_MAX_MS = 500  # so a late or restarted vehicle is found within about 0.5 s
 SEND_BLOCK_MAX_US = 1_000_000  # a send blocked this long by a peer that stopped reading closes the link
+# Zenoh's low-latency unicast transport (which needs QoS off): a sample is written to the link
+# by the thread that puts it, not queued for Zenoh's TX pipeline. Negotiated: a peer without
+# it still connects, on the ordinary transport.
+LOW_LATENCY = (("transport/unicast/lowlatency", "true"), ("transport/unicast/qos/enabled", "false"))
+# Zenoh's RX runtime has two worker threads by default; with one, a sample is read off the
+# link and delivered by the same thread instead of being handed between the two. Together with
+# LOW_LATENCY this halves a lockstep round trip (docs/BENCHMARKS.md, "Zenoh's own threads").
+# Read by Zenoh once per process, when its first link comes up; a value the user set wins.
+ZENOH_RUNTIME = "(rx: (worker_threads: 1))"
 
 _ENDPOINT = re.compile(r"^[a-z][a-z0-9-]*/\S+$")
 
@@ -212,10 +221,16 @@ def load_zenoh_config(path: str | os.PathLike) -> zenoh.Config:
     return config
 
 
+def open_session(config: zenoh.Config) -> zenoh.Session:
+    """zenoh.open, with the vehicle bus's runtime (ZENOH_RUNTIME) unless the environment names one."""
+    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
+    return zenoh.open(config)
+
+
 def session_config(url: str, role: str, base: str | os.PathLike | None = None) -> zenoh.Config:
     """Peer-mode config with only the given endpoint: listen (vehicle) or connect (autopilot),
     laid over the Zenoh configuration file `base` (authentication, TLS) when given: mode,
-    scouting and endpoints are always ours."""
+    scouting, endpoints and the low-latency transport are always ours."""
     config = load_zenoh_config(base) if base is not None else zenoh.Config()
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
@@ -225,6 +240,8 @@ def session_config(url: str, role: str, base: str | os.PathLike | None = None) -
     # loaded machine); a send blocks only while the peer stops reading, at most this long.
     config.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close",
                         str(SEND_BLOCK_MAX_US))
+    for key, value in LOW_LATENCY:
+        config.insert_json5(key, value)
     if role == "vehicle":
         config.insert_json5("listen/endpoints", json.dumps([url]))
         config.insert_json5("connect/endpoints", "[]")
@@ -277,7 +294,7 @@ class ZenohTransport(Transport):
             self._wsock.close()
             raise
         try:
-            self._session = zenoh.open(config)
+            self._session = open_session(config)
         except zenoh.ZError as e:
             self._rsock.close()
             self._wsock.close()

@@ -1,11 +1,13 @@
 """The Zenoh vehicle bus over real loopback TCP: frames cross bit-exact between two
 processes, malformed payloads are dropped and counted, a taken port is a clear error, the
-wake-up fd works with asyncio, and the autopilot finds a late or restarted vehicle."""
+wake-up fd works with asyncio, the autopilot finds a late or restarted vehicle, and the bus's
+low-latency settings still let an ordinary Zenoh peer in."""
 
 import asyncio
 import errno
 import json
 import math
+import os
 import select
 import socket
 import subprocess
@@ -18,6 +20,7 @@ import pytest
 import zenoh
 
 from autopilot.frames import ActuatorFrame, StateFrame
+from autopilot.links import zenoh_link
 from autopilot.links.zenoh_link import (ACTUATOR_STRUCT, STATE_STRUCT, ZenohTransport, encode_actuators,
                                         encode_state, seal, session_config)
 
@@ -238,3 +241,40 @@ def test_close_is_idempotent_and_a_closed_link_refuses_to_send():
         link.send(state())
     with ZenohTransport(url, "vehicle"):  # the endpoint was released
         pass
+
+
+def test_the_bus_asks_for_the_low_latency_transport_and_a_peer_without_it_still_connects(tmp_path):
+    base = tmp_path / "zenoh.json5"
+    base.write_text('{ transport: { unicast: { qos: { enabled: true } } } }')
+    for config in (session_config("tcp/127.0.0.1:7447", "vehicle"),
+                   session_config("tcp/127.0.0.1:7447", "autopilot", base)):
+        assert json.loads(config.get_json("transport/unicast/lowlatency")) is True
+        assert json.loads(config.get_json("transport/unicast/qos/enabled")) is False, \
+            "Zenoh's low-latency transport refuses to start with QoS on"
+    url = free_url()
+    plain = zenoh.Config()                  # an ordinary Zenoh peer: QoS on, no low latency
+    plain.insert_json5("mode", '"peer"')
+    plain.insert_json5("scouting/multicast/enabled", "false")
+    plain.insert_json5("connect/endpoints", json.dumps([url]))
+    with ZenohTransport(url, "vehicle") as link:
+        peer = zenoh.open(plain)
+        try:
+            sub = peer.declare_subscriber("auv/1/state", zenoh.handlers.FifoChannel(16))
+            wait_for(link.matched, 5.0, "the ordinary peer did not subscribe")
+            link.send(state(4242))
+            sample = sub.recv()
+            assert sample.payload.to_bytes() == encode_state(state(4242))
+        finally:
+            peer.close()
+
+
+def test_open_session_gives_zenoh_one_rx_thread_unless_the_user_chose(monkeypatch):
+    opened = []
+    monkeypatch.setattr(zenoh_link.zenoh, "open", opened.append)
+    monkeypatch.delenv("ZENOH_RUNTIME", raising=False)
+    zenoh_link.open_session("config")
+    assert os.environ["ZENOH_RUNTIME"] == zenoh_link.ZENOH_RUNTIME == "(rx: (worker_threads: 1))"
+    monkeypatch.setenv("ZENOH_RUNTIME", "(rx: (worker_threads: 3))")
+    zenoh_link.open_session("config")
+    assert os.environ["ZENOH_RUNTIME"] == "(rx: (worker_threads: 3))", "the user's runtime was overwritten"
+    assert opened == ["config", "config"]
