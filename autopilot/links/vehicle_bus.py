@@ -130,6 +130,10 @@ class Transport(abc.ABC):
         add_reader; None when the transport delivers through its own threads."""
         return None
 
+    def before_wait(self) -> None:
+        """The owner is about to sleep until fileno() is readable. A transport that reads the
+        link only when asked to (Zenoh in a poll window) starts reading for it; most need nothing."""
+
     @abc.abstractmethod
     def close(self) -> None: ...
 

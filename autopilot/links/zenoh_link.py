@@ -264,8 +264,10 @@ class ZenohTransport(Transport):
                  poll_window: float = 0.0):
         """`busy_poll`: samples wait in Zenoh's own ring channel and recv takes them from there
         in a spin (one core): no Python callback on Zenoh's thread, no wake-up through the
-        socket pair; fileno() is then None (nothing to watch). `poll_window` (s): recv polls the
-        queue for at most this long before sleeping on the socket pair."""
+        socket pair; fileno() is then None (nothing to watch). `poll_window` (s): samples wait
+        in the ring channel too and recv polls it for at most this long; only then does a
+        reader thread take the next sample from the channel and wake the socket pair with it
+        (`before_wait`), so a frame caught in the window crosses no thread of ours."""
         if role not in ("vehicle", "autopilot"):
             raise ValueError(f"Zenoh link role must be 'vehicle' or 'autopilot', not {role!r}")
         if not isinstance(vehicle_id, int) or vehicle_id < 0:
@@ -284,6 +286,7 @@ class ZenohTransport(Transport):
         self._lock = threading.Lock()
         self._queue: collections.deque = collections.deque()
         self._closed = False
+        self._armed = self._reading = False     # poll-window mode: reader thread asked to read / inside recv
         self._rsock, self._wsock = socket.socketpair()
         self._rsock.setblocking(False)
         self._wsock.setblocking(False)
@@ -306,22 +309,31 @@ class ZenohTransport(Transport):
             pub_key, express=True, congestion_control=zenoh.CongestionControl.BLOCK)
         self.busy_poll = busy_poll
         self._window = PollWindow(poll_window) if poll_window > 0.0 and not busy_poll else None
-        if busy_poll:
+        if busy_poll or self._window is not None:
             self._subscriber = self._session.declare_subscriber(sub_key, zenoh.handlers.RingChannel(QUEUE_LENGTH))
         else:
             self._subscriber = self._session.declare_subscriber(sub_key, self._on_sample)
+        self._reader: threading.Thread | None = None
+        if self._window is not None:
+            self._wake = threading.Condition(self._lock)
+            self._reader = threading.Thread(target=self._read_when_armed, name=f"zenoh-{role}-reader", daemon=True)
+            self._reader.start()
         self._faults = FaultyWire(faults, self._put, self.stats) if faults is not None and faults.active else None
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         """Zenoh thread: decode, queue, and wake the reader with one byte per queued frame."""
+        self._deliver(sample.payload.to_bytes())
+
+    def _deliver(self, payload: bytes) -> None:
         try:
-            frame = self._decode(sample.payload.to_bytes())
+            frame = self._decode(payload)
         except MalformedPayload as e:
             with self._lock:
                 self.stats["malformed"] += 1
                 self.stats[e.reason] += 1
             return
         with self._lock:
+            self._reading = False   # with the frame queued: a poll of the channel now takes the next one
             if self._closed:
                 return
             self.stats["rx"] += 1
@@ -362,9 +374,50 @@ class ZenohTransport(Transport):
             self._rsock.recv(1)
             return self._queue.popleft()
 
-    def _pop_queued(self) -> StateFrame | ActuatorFrame | None:
-        """`_pop` when the queue holds a frame; a poll of an empty queue takes no lock."""
-        return self._pop() if self._queue else None
+    def _take(self) -> StateFrame | ActuatorFrame | None:
+        """Poll-window mode: the reader thread's frame if it queued one, else the ring channel's
+        next sample, decoded here; nothing while the thread is inside the channel's recv (it
+        holds the channel, and the sample after its own would come out first)."""
+        with self._lock:
+            if self._queue:
+                self._rsock.recv(1)
+                return self._queue.popleft()
+            if self._reading or self._closed or (sample := self._subscriber.try_recv()) is None:
+                return None
+            try:
+                frame = self._decode(sample.payload.to_bytes())
+            except MalformedPayload as e:
+                self.stats["malformed"] += 1
+                self.stats[e.reason] += 1
+                return None
+            self.stats["rx"] += 1
+            return frame
+
+    def _read_when_armed(self) -> None:
+        """Poll-window mode's reader thread: once armed, block in the ring channel's recv for
+        one sample and queue it, waking the socket pair, as the callback does for every sample."""
+        recv = self._subscriber.recv
+        while True:
+            with self._wake:
+                while not (self._armed or self._closed):
+                    self._wake.wait()
+                if self._closed:
+                    return
+                self._armed, self._reading = False, True
+            while self._reading:        # until a frame is queued: a malformed sample is counted, not woken for
+                try:
+                    sample = recv()
+                except zenoh.ZError:    # the session closed
+                    return
+                self._deliver(sample.payload.to_bytes())
+
+    def before_wait(self) -> None:
+        if self._reader is None:
+            return
+        with self._wake:
+            if not (self._reading or self._queue or self._closed):
+                self._armed = True
+                self._wake.notify()
 
     def _spin(self, timeout: float) -> StateFrame | ActuatorFrame | None:
         """Busy-poll: the next valid sample of the ring channel, spinning at most `timeout` s."""
@@ -394,14 +447,20 @@ class ZenohTransport(Transport):
     def recv(self, timeout: float) -> StateFrame | ActuatorFrame | None:
         if self.busy_poll:
             return self._spin(timeout)
-        frame = self._pop()
-        if frame is not None or timeout <= 0:
-            return frame
-        deadline = time.monotonic() + timeout
-        if self._window is not None:    # its sched_yield releases the GIL: Zenoh's thread queues meanwhile
-            frame = self._window.wait(self._pop_queued, deadline)
+        if self._window is not None:
+            frame = self._take()
+            if frame is not None or timeout <= 0:
+                return frame
+            deadline = time.monotonic() + timeout
+            frame = self._window.wait(self._take, deadline)
             if frame is not None:
                 return frame
+            self.before_wait()
+        else:
+            frame = self._pop()
+            if frame is not None or timeout <= 0:
+                return frame
+            deadline = time.monotonic() + timeout
         while (remaining := deadline - time.monotonic()) > 0:
             select.select([self._rsock], [], [], remaining)
             frame = self._pop()
@@ -424,8 +483,13 @@ class ZenohTransport(Transport):
             if self._closed:
                 return
             self._closed = True
-        self._subscriber.undeclare()
+            if self._reader is not None:
+                self._wake.notify()
+        if self._reader is None:        # the reader thread may be inside the channel's recv:
+            self._subscriber.undeclare()  # the session's close ends that recv, and undeclares
         self._publisher.undeclare()
         self._session.close()
+        if self._reader is not None:
+            self._reader.join()
         self._rsock.close()
         self._wsock.close()

@@ -139,6 +139,7 @@ class VehicleLink:
             if frame is None and self._window is not None:
                 slice_end = slice_end or time.monotonic() + BUSY_SLICE
                 frame = self._window.wait(take, slice_end)
+        transport.before_wait()
         fd = transport.fileno()
         if self._watching and fd != self._fd:  # tcpin: the listening socket became the accepted connection
             self._watch(fd)

@@ -278,3 +278,73 @@ def test_open_session_gives_zenoh_one_rx_thread_unless_the_user_chose(monkeypatc
     zenoh_link.open_session("config")
     assert os.environ["ZENOH_RUNTIME"] == "(rx: (worker_threads: 3))", "the user's runtime was overwritten"
     assert opened == ["config", "config"]
+
+
+@pytest.fixture
+def window_pair():
+    """A vehicle and an autopilot end that poll a lockstep window (500 µs) before they sleep."""
+    url = free_url()
+    vehicle = ZenohTransport(url, "vehicle", poll_window=5e-4)
+    autopilot = ZenohTransport(url, "autopilot", poll_window=5e-4)
+    wait_for(lambda: vehicle.matched() and autopilot.matched(), 5.0, "the two ends did not match")
+    yield vehicle, autopilot
+    autopilot.close()
+    vehicle.close()
+
+
+def test_in_a_poll_window_frames_wait_in_zenoh_until_the_owner_is_about_to_sleep(window_pair):
+    vehicle, autopilot = window_pair
+    fd = autopilot.fileno()
+    vehicle.send(state(1))
+    wait_for(lambda: select.select([fd], [], [], 0)[0] == [] and autopilot.recv(0) is not None, 5.0,
+             "the frame did not arrive")
+    assert autopilot.stats["rx"] == 1
+    autopilot.before_wait()                 # the owner sleeps on fileno() now: a reader thread takes the next
+    vehicle.send(state(2))
+    assert select.select([fd], [], [], 5.0)[0] == [fd], "before_wait: the next frame did not wake fileno()"
+    assert autopilot.recv(0).time_usec == 2
+    assert select.select([fd], [], [], 0)[0] == [] and autopilot.recv(0) is None
+    vehicle.send(state(3))                  # not armed again: the frame stays in Zenoh's channel
+    wait_for(lambda: (frame := autopilot.recv(0)) is not None and frame.time_usec == 3, 5.0,
+             "the frame in the channel was not taken by recv")
+    assert select.select([fd], [], [], 0)[0] == [], "a frame taken from the channel woke fileno()"
+
+
+def test_in_a_poll_window_frames_come_in_order_whether_caught_or_slept_for(window_pair):
+    vehicle, autopilot = window_pair
+    got, sent = [], 0
+    for burst in range(20):                 # bursts caught in the window, gaps the reader thread waits out
+        for _ in range(burst % 4 + 1):
+            sent += 1
+            vehicle.send(state(sent))
+        if burst % 2:
+            time.sleep(0.002)
+        while (frame := autopilot.recv(0.2)) is not None:
+            got.append(frame.time_usec)
+            if len(got) == sent:
+                break
+    assert got == list(range(1, sent + 1))
+    assert autopilot.stats["rx"] == sent and autopilot.stats["malformed"] == 0
+
+
+def test_in_a_poll_window_the_reader_thread_reads_past_a_malformed_sample_and_close_ends_it():
+    url = free_url()
+    raw = zenoh.open(session_config(url, "vehicle"))
+    link = ZenohTransport(url, "autopilot", poll_window=5e-4)
+    pub = raw.declare_publisher("auv/1/state")
+    try:
+        wait_for(lambda: pub.matching_status.matching, 5.0, "the link did not subscribe")
+        link.before_wait()
+        pub.put(b"not a frame")
+        pub.put(encode_state(state(7)))
+        assert select.select([link.fileno()], [], [], 5.0)[0], "the good frame after a malformed one woke nothing"
+        assert link.recv(0).time_usec == 7 and link.stats["malformed_size"] == 1
+        link.before_wait()                  # the reader thread now sits in the channel's recv
+        time.sleep(0.05)
+        t0 = time.monotonic()
+        link.close()
+        assert time.monotonic() - t0 < 2.0 and not link._reader.is_alive()
+    finally:
+        pub.undeclare()
+        link.close()
+        raw.close()
