@@ -58,13 +58,14 @@ class PollWindow:
     soon as the frame wakes it, a polling one waits its turn), so the windows become rare
     there; on an idle machine nearly every step is caught."""
 
-    __slots__ = ("window", "_skip", "_backoff", "_clock")
+    __slots__ = ("window", "_skip", "_backoff", "_clock", "_end")
 
     def __init__(self, window: float, clock: Callable[[], float] = time.monotonic):
         self.window = window        # s; 0: always sleep at once
         self._clock = clock
         self._skip = 0              # waits left that sleep at once
         self._backoff = 0           # waits the next miss skips
+        self._end = 0.0             # the last wait's window end
 
     def begin(self, now: float) -> float:
         """The end (s, same clock as `now`) of this wait's polling: `now` when it sleeps at once."""
@@ -80,14 +81,14 @@ class PollWindow:
         self._backoff = min(max(1, 2 * self._backoff), MAX_BACKOFF)
         self._skip = self._backoff
 
-    def wait(self, take: Callable[[], T | None], deadline: float) -> T | None:
+    def wait(self, take: Callable[[], T | None], deadline: float, resume: bool = False) -> T | None:
         """Poll `take()` (a frame, or None while nothing is there) until this window's end, at
         most `deadline` (on the window's clock, time.monotonic); None when it passed: the caller
         sleeps then. A poll that finds it lost the core for a while (another task ran) ends the
-        wait as a miss."""
+        wait as a miss. `resume`: go on with the last wait's window, which its deadline cut."""
         clock = self._clock
         now = clock()
-        window_end = self.begin(now)
+        window_end = self._end = self._end if resume else self.begin(now)
         end = min(window_end, deadline)
         if end <= now:
             return None

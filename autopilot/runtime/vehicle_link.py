@@ -122,27 +122,43 @@ class VehicleLink:
         if fd is not None:
             loop.add_reader(fd, self.poll)
 
-    def poll(self) -> None:
+    def poll(self, resume: bool = False) -> None:
         """Take every frame readable now. Also called from housekeeping while the link is silent:
         the transport sends its keep-alive from recv (MAVLink HEARTBEAT, 1 Hz), so a udpin vehicle
         that starts after us (or restarts) learns our address. In lockstep with a poll window it
         keeps reading for the window after each state, so the next one, due as soon as the vehicle
-        has stepped, is taken without the event loop's sleep and wake-up."""
+        has stepped, is taken without the event loop's sleep and wake-up. When BUSY_SLICE ends
+        inside a window the event loop gets one turn and the window goes on in a new call
+        (`resume`) rather than sleeping, which over Zenoh would hand the next frame to a thread."""
         transport = self.transport
         take = functools.partial(transport.recv, 0.0)
-        slice_end = None
         frame = take()
-        while frame is not None:
-            if isinstance(frame, StateFrame):
-                self._on_frame(frame)
-            frame = take()
-            if frame is None and self._window is not None:
-                slice_end = slice_end or time.monotonic() + BUSY_SLICE
-                frame = self._window.wait(take, slice_end)
-        transport.before_wait()
+        waiting = resume and self._window is not None   # for the next state, in a window
+        slice_end = None
+        cut = False
+        while frame is not None or waiting:
+            if frame is not None:
+                if isinstance(frame, StateFrame):
+                    self._on_frame(frame)
+                frame = take()
+                waiting, resume = self._window is not None, False
+                continue
+            slice_end = slice_end or time.monotonic() + BUSY_SLICE
+            frame = self._window.wait(take, slice_end, resume)
+            if frame is None:
+                cut = time.monotonic() >= slice_end
+                break
+        if cut and self._watching:
+            asyncio.get_running_loop().call_soon(self._poll_on)
+        else:
+            transport.before_wait()
         fd = transport.fileno()
         if self._watching and fd != self._fd:  # tcpin: the listening socket became the accepted connection
             self._watch(fd)
+
+    def _poll_on(self) -> None:
+        if self._watching:
+            self.poll(resume=True)
 
     def _on_frame(self, frame: StateFrame) -> None:
         verdict, frame = self.state_input.classify(frame, self._wall.now())

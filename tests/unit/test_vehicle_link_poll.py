@@ -7,6 +7,7 @@ window it still returns to the event loop within BUSY_SLICE however the link beh
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 import time
 
@@ -157,3 +158,52 @@ def test_a_poll_that_lost_the_core_ends_the_wait_as_a_miss():
     assert w.wait(clock.take(["frame"]), deadline=clock.t + 1.0) == "frame"
     assert [w.begin(0.0) for _ in range(3)] == [0.0, 0.0, 1.0], \
         "a frame taken after losing the core was not a miss (two waits sleep at once after it)"
+
+
+def test_a_resumed_wait_goes_on_to_the_window_its_deadline_cut_and_misses_there():
+    clock = Ticking()
+    w = PollWindow(1e-3, clock)
+    t0 = clock.t
+    assert w.wait(clock.take(), deadline=t0 + 3e-4) is None            # cut by the deadline: no miss
+    assert w.wait(clock.take(), deadline=clock.t + 1.0, resume=True) is None
+    assert clock.t - t0 == pytest.approx(1e-3, abs=1.1e-5), "the resumed wait did not end at the first window's end"
+    assert w.begin(0.0) == 0.0, "the window passed in the resumed wait without a frame: that is a miss"
+
+
+class Watched(ScriptedTransport):
+    """Counts the owner's before_wait calls (the transport told to read for a sleeping owner)."""
+
+    waits = 0
+
+    def before_wait(self):
+        self.waits += 1
+
+
+def test_a_slice_that_ends_inside_a_window_polls_on_after_one_turn_of_the_event_loop():
+    async def main():
+        vl, _ = link([], window=5e-3)       # a window longer than BUSY_SLICE, and no next state
+        transport = Watched([state(1)])
+        vl.attach(transport)
+        vl.watch()
+        turns = 0
+
+        def other_work():                   # another callback of the event loop (GCS links, timers)
+            nonlocal turns
+            turns += 1
+            if transport.waits == 0:
+                asyncio.get_running_loop().call_soon(other_work)
+
+        asyncio.get_running_loop().call_soon(other_work)
+        t0 = time.monotonic()
+        vl.poll()
+        assert transport.waits == 0, "the slice ended inside the window, yet poll told the transport it sleeps"
+        while transport.waits == 0 and time.monotonic() - t0 < 5.0:
+            await asyncio.sleep(0)
+        vl.unwatch()
+        return time.monotonic() - t0, turns, transport.reads
+
+    elapsed, turns, reads = asyncio.run(main())
+    assert elapsed >= 5e-3 - 1e-4, "the window ended before its time"
+    assert elapsed < 0.5, "the resumed polls went past the window"
+    assert turns >= 3, "the event loop's other callbacks did not run between the slices of the window"
+    assert reads > 10
