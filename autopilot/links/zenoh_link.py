@@ -277,7 +277,8 @@ class ZenohTransport(Transport):
                              "e.g. tcp/127.0.0.1:7447")
         self.url, self.role, self.vehicle_id = url, role, vehicle_id
         self.stats = {"tx": 0, "rx": 0, "malformed": 0, "malformed_size": 0, "malformed_crc": 0,
-                      "malformed_version": 0, "malformed_flags": 0, "malformed_nonfinite": 0, "queue_overflow": 0}
+                      "malformed_version": 0, "malformed_flags": 0, "malformed_nonfinite": 0, "queue_overflow": 0,
+                      "woken": 0}     # frames handed over through the socket pair (not taken in a window)
         state_key, actuators_key = key_expressions(vehicle_id)
         if role == "vehicle":
             pub_key, sub_key, self._decode = state_key, actuators_key, decode_actuators
@@ -316,6 +317,7 @@ class ZenohTransport(Transport):
         self._reader: threading.Thread | None = None
         if self._window is not None:
             self._wake = threading.Condition(self._lock)
+            self._armed = True          # until the owner first polls, as if it slept
             self._reader = threading.Thread(target=self._read_when_armed, name=f"zenoh-{role}-reader", daemon=True)
             self._reader.start()
         self._faults = FaultyWire(faults, self._put, self.stats) if faults is not None and faults.active else None
@@ -337,6 +339,7 @@ class ZenohTransport(Transport):
             if self._closed:
                 return
             self.stats["rx"] += 1
+            self.stats["woken"] += 1
             if len(self._queue) >= QUEUE_LENGTH:
                 self._queue.popleft()  # its wake-up byte now stands for the new frame
                 self._queue.append(frame)
@@ -490,6 +493,6 @@ class ZenohTransport(Transport):
         self._publisher.undeclare()
         self._session.close()
         if self._reader is not None:
-            self._reader.join()
+            self._reader.join(timeout=1.0)
         self._rsock.close()
         self._wsock.close()

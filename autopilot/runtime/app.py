@@ -215,7 +215,8 @@ class AutopilotApp:
             self.planner.wait_warm(PLANNER_WARM_WAIT)
         self.link.attach(open_transport(self.opt.transport, self.opt.vehicle_link, "autopilot",
                                         vehicle_id=self.opt.vehicle_id, faults=self.opt.faults,
-                                        zenoh_config=self.opt.zenoh_config, busy_poll=self.opt.busy_poll))
+                                        zenoh_config=self.opt.zenoh_config, busy_poll=self.opt.busy_poll,
+                                        poll_window=self.link.poll_window))
         if self.opt.log_path is not None:
             self.loops.log = TickLogWriter(self.opt.log_path, self._log_meta())
         self.ground = GroundSegment(self.opt.gcs_urls, self.config, self.params, self.supervisor, self.link,

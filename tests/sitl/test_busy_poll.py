@@ -8,6 +8,7 @@ bit, on MAVLink and Zenoh, and re-sent frames (injected loss) are answered as th
 
 from __future__ import annotations
 
+import ast
 import re
 
 import numpy as np
@@ -34,12 +35,22 @@ def fly(tmp_path, transport: str, wait: str, faults: str | None = None) -> tuple
         codes = flight.finish(timeout=240.0)
         banner = flight.sim.text("stdout")
         autopilot_out = flight.autopilot.text("stdout") + flight.autopilot.text("stderr")
+        autopilot_link = flight.autopilot.status_lines()[-1][1]["link"]
     finally:
         flight.close()
     assert codes == (0, 0), f"{wait}: exit codes {codes}"
     assert ("busy-polled" in banner) == (wait == "busy"), banner
     for out in (banner, autopilot_out):
         assert (f"poll window {POLL_WINDOW_US:g} us" in out) == (wait == "window"), out
+    if transport == "zenoh":                # frames taken in the window wake no sleeping end
+        sim_link = ast.literal_eval(re.search(r"link=(\{.*?\})", banner).group(1))
+        for end, link in (("auv-sim", sim_link), ("auv-autopilot", autopilot_link)):
+            woken, rx = link["woken"], link["rx"]
+            assert rx >= 399, f"{wait}: {end} received only {rx} frames"
+            if wait == "window":            # with loss a lost frame makes both back off: some still sleep
+                assert woken < rx, f"window: {end} slept for all its {rx} frames: it has no window"
+            else:
+                assert woken == (rx if wait == "sleep" else 0), f"{wait}: {end} woken {woken} of {rx}"
     return read_tick_log(log)[1], banner
 
 

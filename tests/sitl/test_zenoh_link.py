@@ -262,8 +262,10 @@ def test_the_bus_asks_for_the_low_latency_transport_and_a_peer_without_it_still_
             sub = peer.declare_subscriber("auv/1/state", zenoh.handlers.FifoChannel(16))
             wait_for(link.matched, 5.0, "the ordinary peer did not subscribe")
             link.send(state(4242))
-            sample = sub.recv()
-            assert sample.payload.to_bytes() == encode_state(state(4242))
+            got = []
+            wait_for(lambda: (sample := sub.try_recv()) is not None and got.append(sample.payload.to_bytes()) is None,
+                     5.0, "the state did not reach the ordinary peer")
+            assert got == [encode_state(state(4242))]
         finally:
             peer.close()
 
@@ -295,19 +297,19 @@ def window_pair():
 def test_in_a_poll_window_frames_wait_in_zenoh_until_the_owner_is_about_to_sleep(window_pair):
     vehicle, autopilot = window_pair
     fd = autopilot.fileno()
-    vehicle.send(state(1))
-    wait_for(lambda: select.select([fd], [], [], 0)[0] == [] and autopilot.recv(0) is not None, 5.0,
-             "the frame did not arrive")
-    assert autopilot.stats["rx"] == 1
-    autopilot.before_wait()                 # the owner sleeps on fileno() now: a reader thread takes the next
-    vehicle.send(state(2))
-    assert select.select([fd], [], [], 5.0)[0] == [fd], "before_wait: the next frame did not wake fileno()"
-    assert autopilot.recv(0).time_usec == 2
-    assert select.select([fd], [], [], 0)[0] == [] and autopilot.recv(0) is None
-    vehicle.send(state(3))                  # not armed again: the frame stays in Zenoh's channel
-    wait_for(lambda: (frame := autopilot.recv(0)) is not None and frame.time_usec == 3, 5.0,
+    vehicle.send(state(1))                  # before the owner first polls it counts as asleep
+    assert select.select([fd], [], [], 5.0)[0] == [fd], "the first frame did not wake fileno()"
+    assert autopilot.recv(0).time_usec == 1 and autopilot.stats["woken"] == 1
+    vehicle.send(state(2))                  # not asked again: the frame stays in Zenoh's channel
+    wait_for(lambda: (frame := autopilot.recv(0)) is not None and frame.time_usec == 2, 5.0,
              "the frame in the channel was not taken by recv")
     assert select.select([fd], [], [], 0)[0] == [], "a frame taken from the channel woke fileno()"
+    assert autopilot.stats["rx"] == 2 and autopilot.stats["woken"] == 1
+    autopilot.before_wait()                 # the owner sleeps on fileno() now: a reader thread takes the next
+    vehicle.send(state(3))
+    assert select.select([fd], [], [], 5.0)[0] == [fd], "before_wait: the next frame did not wake fileno()"
+    assert autopilot.recv(0).time_usec == 3 and autopilot.stats["woken"] == 2
+    assert select.select([fd], [], [], 0)[0] == [] and autopilot.recv(0) is None
 
 
 def test_in_a_poll_window_frames_come_in_order_whether_caught_or_slept_for(window_pair):
@@ -334,8 +336,7 @@ def test_in_a_poll_window_the_reader_thread_reads_past_a_malformed_sample_and_cl
     pub = raw.declare_publisher("auv/1/state")
     try:
         wait_for(lambda: pub.matching_status.matching, 5.0, "the link did not subscribe")
-        link.before_wait()
-        pub.put(b"not a frame")
+        pub.put(b"not a frame")             # the reader thread reads for an owner that has not polled yet
         pub.put(encode_state(state(7)))
         assert select.select([link.fileno()], [], [], 5.0)[0], "the good frame after a malformed one woke nothing"
         assert link.recv(0).time_usec == 7 and link.stats["malformed_size"] == 1
