@@ -8,6 +8,7 @@ time is k · period exactly (integer microseconds), so time stamps never drift.
 Lockstep: state k is published; the simulator advances to k + 1 only when the ActuatorFrame
 with time_usec == state k's time_usec arrives. While it waits it re-sends state k every
 `resend_interval` s of wall time, so a late autopilot or a lost datagram cannot deadlock it.
+A transport that can tell when the autopilot is there (Zenoh) is waited for before state 0.
 
 Real time: the loop steps on the wall clock (scaled by `speed`), applies the latest setpoint
 whatever time it answers, and zeroes the actuators when none has arrived for
@@ -29,6 +30,8 @@ from simulator.dynamics import Dynamics
 from simulator.model import DEFAULT_PHYSICS_HZ
 from simulator.scenario import Scenario
 from simulator.simulated_vehicle import SimulatedVehicle, check_rates
+
+PEER_POLL = 1e-3    # s between two looks for the autopilot before a lockstep's first state
 
 
 @dataclass(frozen=True)
@@ -96,6 +99,8 @@ class Sitl:
     # -- loops --------------------------------------------------------------------------
     def run(self, stop: Callable[[], bool]) -> SitlStats:
         self.vehicle.warm_up()
+        if self.config.lockstep:
+            self._wait_for_peer(stop)
         wall0 = time.monotonic()
         try:
             if self.config.lockstep:
@@ -108,6 +113,13 @@ class Sitl:
             self.stats.wall_time = time.monotonic() - wall0
             self.stats.extra = dict(getattr(self.transport, "stats", {}))
         return self.stats
+
+    def _wait_for_peer(self, stop: Callable[[], bool]) -> None:
+        """Lockstep: send the first state once the autopilot is there to get it (over Zenoh, once
+        its subscriber has matched) rather than into the void and again every resend interval
+        until it connects; the loop's wall time, and so its speed, starts with the exchange."""
+        while not self.transport.matched() and not stop():
+            time.sleep(PEER_POLL)
 
     def _status(self, now: float, wall0: float) -> None:
         sim = self.vehicle.time_usec * 1e-6
@@ -125,6 +137,8 @@ class Sitl:
         recv = transport.recv
         status_next = wall0 + cfg.status_interval if cfg.status_interval else math.inf
         speed = cfg.speed
+        if stop():                  # while it waited for the autopilot
+            return
         frame = vehicle.state_frame()
         send(frame)
         sent_at = time.monotonic()

@@ -131,6 +131,11 @@ class Transport(abc.ABC):
         add_reader; None when the transport delivers through its own threads."""
         return None
 
+    def matched(self) -> bool:
+        """Whether the other end is there to get what this end sends, as far as the transport can
+        tell (Zenoh: a subscriber has matched); True when it cannot tell (a datagram is just sent)."""
+        return True
+
     def before_wait(self) -> None:
         """The owner is about to sleep until fileno() is readable. A transport that reads the
         link only when asked to (Zenoh in a poll window) starts reading for it; most need nothing."""

@@ -8,11 +8,13 @@
   simulator's; with inner_hz = 2 control_hz the inner loop answers every 5 ms frame and the
   outer loop runs on every other one.
 - A run stops, diverged, on the core's controller failsafe or on a non-finite vehicle state.
+- A lockstep vehicle sends its first state only once its transport says the autopilot is there.
 """
 
 from __future__ import annotations
 
 import io
+import time
 
 import numpy as np
 
@@ -22,7 +24,7 @@ from autopilot.links.vehicle_bus import Transport
 from auv_tools.offline.closed_loop import LockstepAutopilot, reference_for, run_closed_loop
 from simulator.model import DEFAULT_PHYSICS_HZ, VehicleModel
 from simulator.scenario import load_scenario
-from simulator.sitl import Sitl, SitlConfig
+from simulator.sitl import PEER_POLL, Sitl, SitlConfig
 from simulator.vehicle import load_vehicle
 
 CONFIG = load_autopilot_config()
@@ -129,3 +131,39 @@ def test_controller_failsafe_or_non_finite_state_stops_the_run_diverged():
     assert lost.diverged and len(lost.t) == 1, (
         f"wanted the run to stop diverged after the first non-finite step, got diverged={lost.diverged}, "
         f"{len(lost.t)} rows")
+
+
+class _LateAutopilot(_AutopilotInProcess):
+    """An autopilot that connects only after the simulator has looked for it `looks` times."""
+
+    def __init__(self, autopilot: LockstepAutopilot, looks: int):
+        super().__init__(autopilot)
+        self.looks = looks
+        self.sent_before_matched = 0
+
+    def matched(self) -> bool:
+        self.looks -= 1
+        return self.looks < 0
+
+    def send(self, frame) -> None:
+        if self.looks >= 0:
+            self.sent_before_matched += 1
+        super().send(frame)
+
+
+def test_a_lockstep_vehicle_sends_its_first_state_only_once_the_autopilot_is_there():
+    controller = TrackingController(PAPER)
+    link = _LateAutopilot(LockstepAutopilot(controller, reference_for(SCENARIO), PAPER.limits, CONFIG.rates), 30)
+    config = SitlConfig(rate_hz=CONFIG.rates.inner_hz, lockstep=True, duration=0.5)
+    sitl = Sitl(VehicleModel(VEHICLE), SCENARIO, link, config, epoch=0, status_out=io.StringIO())
+    t0 = time.monotonic()
+    stats = sitl.run(lambda: False)
+    elapsed = time.monotonic() - t0
+    assert link.sent_before_matched == 0 and stats.resends == 0, "states were sent before the autopilot was there"
+    assert stats.steps == 50 and len(link.rows) == 51          # the last state is sent and answered too
+    assert elapsed - stats.wall_time >= 30 * PEER_POLL, "the wait for the autopilot was counted in the loop's wall time"
+    never = _LateAutopilot(LockstepAutopilot(controller, reference_for(SCENARIO), PAPER.limits, CONFIG.rates), 10**9)
+    calls = iter(range(10**9))
+    stats = Sitl(VehicleModel(VEHICLE), SCENARIO, never, config, epoch=0,
+                 status_out=io.StringIO()).run(lambda: next(calls) >= 5)
+    assert stats.steps == 0 and never.rows == [], "a vehicle stopped while it waited still flew"
