@@ -387,14 +387,18 @@ class ZenohTransport(Transport):
                 return self._queue.popleft()
             if self._reading or self._closed or (sample := self._subscriber.try_recv()) is None:
                 return None
-            try:
-                frame = self._decode(sample.payload.to_bytes())
-            except MalformedPayload as e:
-                self.stats["malformed"] += 1
-                self.stats[e.reason] += 1
-                return None
-            self.stats["rx"] += 1
-            return frame
+            return self._counted(sample)
+
+    def _counted(self, sample: zenoh.Sample) -> StateFrame | ActuatorFrame | None:
+        """A sample taken from the ring channel on the caller's thread, decoded and counted."""
+        try:
+            frame = self._decode(sample.payload.to_bytes())
+        except MalformedPayload as e:
+            self.stats["malformed"] += 1
+            self.stats[e.reason] += 1
+            return None
+        self.stats["rx"] += 1
+        return frame
 
     def _read_when_armed(self) -> None:
         """Poll-window mode's reader thread: once armed, block in the ring channel's recv for
@@ -429,14 +433,9 @@ class ZenohTransport(Transport):
         while not self._closed:
             sample = try_recv()
             if sample is not None:
-                try:
-                    frame = self._decode(sample.payload.to_bytes())
-                except MalformedPayload as e:
-                    self.stats["malformed"] += 1
-                    self.stats[e.reason] += 1
-                    continue
-                self.stats["rx"] += 1
-                return frame
+                if (frame := self._counted(sample)) is not None:
+                    return frame
+                continue
             if timeout <= 0:
                 return None
             os.sched_yield()        # an idle core returns at once; a loaded one runs the other end meanwhile
