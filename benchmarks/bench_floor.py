@@ -153,7 +153,9 @@ def _zenoh_recv(sub, mode: str, window: PollWindow) -> bytes:
 
 
 def _zenoh_end(url: str, role: str):
-    """(session, publisher, FIFO subscriber) of one end, as ZenohTransport declares them."""
+    """(session, publisher, subscriber) of one end: the bus's session (settings and runtime) and
+    publisher; the subscriber's FIFO channel stands for the bus's ring channel, which behaves the
+    same with one frame in flight."""
     import zenoh
 
     from autopilot.links.zenoh_link import key_expressions, open_session, session_config
