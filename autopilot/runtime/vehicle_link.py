@@ -38,12 +38,15 @@ BUSY_SLICE = 1e-3   # s of busy-polling between two turns of the event loop
 
 class VehicleLink:
     def __init__(self, state_input: StateInput, wall: Clock, clock: Clock, *,
-                 lockstep: bool, link_timeout: float, stale_timeout: float, poll_window: float = 0.0):
+                 lockstep: bool, link_timeout: float, stale_timeout: float, poll_window: float = 0.0,
+                 poll_clock: Callable[[], float] = time.monotonic):
         """`poll_window` (s, lockstep): after a state, `poll` keeps reading this long for the next
-        one (at most BUSY_SLICE in all) before it returns to the event loop's sleep."""
+        one (at most BUSY_SLICE in all) before it returns to the event loop's sleep. `poll_clock`
+        times the window and the slice (a test's own clock; time.monotonic)."""
         self.transport: Transport | None = None    # set by `attach` once the link is opened
         self.poll_window = poll_window if lockstep else 0.0
-        self._window = PollWindow(self.poll_window) if self.poll_window > 0.0 else None
+        self._poll_clock = poll_clock
+        self._window = PollWindow(self.poll_window, poll_clock) if self.poll_window > 0.0 else None
         self._wall = wall
         self.state_input = state_input
         self.lockstep = lockstep
@@ -143,10 +146,10 @@ class VehicleLink:
                 frame = take()
                 waiting, resume = self._window is not None, False
                 continue
-            slice_end = slice_end or time.monotonic() + BUSY_SLICE
+            slice_end = slice_end or self._poll_clock() + BUSY_SLICE
             frame = self._window.wait(take, slice_end, resume)
             if frame is None:
-                cut = time.monotonic() >= slice_end
+                cut = self._poll_clock() >= slice_end
                 break
         if cut and self._watching:
             asyncio.get_running_loop().call_soon(self._poll_on)

@@ -180,8 +180,16 @@ class Watched(ScriptedTransport):
 
 
 def test_a_slice_that_ends_inside_a_window_polls_on_after_one_turn_of_the_event_loop():
+    ticks = itertools.count(100.0, 5e-6)    # 5 µs a look at the clock: never preempted, whatever the machine does
+
+    def clock():
+        return next(ticks)
+
     async def main():
-        vl, _ = link([], window=5e-3)       # a window longer than BUSY_SLICE, and no next state
+        wall = WallClock()
+        vl = VehicleLink(StateInput(period=0.01), wall, wall, lockstep=True, link_timeout=1.0, stale_timeout=1.0,
+                         poll_window=5e-3, poll_clock=clock)   # a window of five slices, and no next state
+        vl.hold = lambda f: ActuatorFrame(f.time_usec, 0.0, np.zeros(3), False)
         transport = Watched([state(1)])
         vl.attach(transport)
         vl.watch()
@@ -194,16 +202,17 @@ def test_a_slice_that_ends_inside_a_window_polls_on_after_one_turn_of_the_event_
                 asyncio.get_running_loop().call_soon(other_work)
 
         asyncio.get_running_loop().call_soon(other_work)
-        t0 = time.monotonic()
+        t0 = clock()
         vl.poll()
         assert transport.waits == 0, "the slice ended inside the window, yet poll told the transport it sleeps"
-        while transport.waits == 0 and time.monotonic() - t0 < 5.0:
+        for _ in range(10_000):
+            if transport.waits:
+                break
             await asyncio.sleep(0)
         vl.unwatch()
-        return time.monotonic() - t0, turns, transport.reads
+        return clock() - t0, turns, transport.waits
 
-    elapsed, turns, reads = asyncio.run(main())
-    assert elapsed >= 5e-3 - 1e-4, "the window ended before its time"
-    assert elapsed < 0.5, "the resumed polls went past the window"
-    assert turns >= 3, "the event loop's other callbacks did not run between the slices of the window"
-    assert reads > 10
+    elapsed, turns, waits = asyncio.run(main())
+    assert waits == 1, "the window passed without a state, yet the transport was not told the owner sleeps"
+    assert 5e-3 <= elapsed < 5e-3 + BUSY_SLICE, f"the window lasted {elapsed * 1e3:.2f} ms, not its 5 ms"
+    assert turns >= 4, f"the event loop ran other callbacks {turns} times in a window of five slices"
