@@ -222,9 +222,16 @@ def load_zenoh_config(path: str | os.PathLike) -> zenoh.Config:
 
 
 def open_session(config: zenoh.Config) -> zenoh.Session:
-    """zenoh.open, with the vehicle bus's runtime (ZENOH_RUNTIME) unless the environment names one."""
-    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
-    return zenoh.open(config)
+    """zenoh.open, with the vehicle bus's runtime (ZENOH_RUNTIME) unless the environment names
+    one. Zenoh panics on a ZENOH_RUNTIME it cannot parse: that is an OSError naming it."""
+    runtime = os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
+    try:
+        return zenoh.open(config)
+    except BaseException as exc:    # pyo3's PanicException is not an Exception
+        if type(exc).__name__ != "PanicException":
+            raise
+        raise OSError(f"Zenoh would not start with ZENOH_RUNTIME={runtime!r} from the environment (it takes "
+                      f"RON such as {ZENOH_RUNTIME!r}): {str(exc).splitlines()[0][:200]}") from None
 
 
 def session_config(url: str, role: str, base: str | os.PathLike | None = None) -> zenoh.Config:

@@ -349,3 +349,12 @@ def test_in_a_poll_window_the_reader_thread_reads_past_a_malformed_sample_and_cl
         pub.undeclare()
         link.close()
         raw.close()
+
+
+def test_a_zenoh_runtime_zenoh_cannot_read_is_a_clear_error():
+    env = {**os.environ, "ZENOH_RUNTIME": "nonsense", "RUST_BACKTRACE": "0"}
+    auv_sim = Path(sys.executable).with_name("auv-sim")
+    done = subprocess.run([str(auv_sim), "run", "--transport", "zenoh", "--link", free_url(), "--lockstep",
+                           "--duration", "1"], env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    assert "Zenoh would not start with ZENOH_RUNTIME='nonsense' from the environment" in done.stderr, done.stderr
