@@ -55,9 +55,14 @@ def actuators(t_usec: int = 1000, thrust: float = 0.25) -> ActuatorFrame:
 
 @pytest.fixture
 def pair():
+    yield from matched_pair()
+
+
+def matched_pair(**options):
+    """A vehicle and an autopilot end on a fresh endpoint, matched, closed afterwards."""
     url = free_url()
-    vehicle = ZenohTransport(url, "vehicle")
-    autopilot = ZenohTransport(url, "autopilot")
+    vehicle = ZenohTransport(url, "vehicle", **options)
+    autopilot = ZenohTransport(url, "autopilot", **options)
     wait_for(lambda: vehicle.matched() and autopilot.matched(), 5.0, "the two ends did not match")
     yield vehicle, autopilot
     autopilot.close()
@@ -284,14 +289,8 @@ def test_open_session_gives_zenoh_one_rx_thread_unless_the_user_chose(monkeypatc
 
 @pytest.fixture
 def window_pair():
-    """A vehicle and an autopilot end that poll a lockstep window (500 µs) before they sleep."""
-    url = free_url()
-    vehicle = ZenohTransport(url, "vehicle", poll_window=5e-4)
-    autopilot = ZenohTransport(url, "autopilot", poll_window=5e-4)
-    wait_for(lambda: vehicle.matched() and autopilot.matched(), 5.0, "the two ends did not match")
-    yield vehicle, autopilot
-    autopilot.close()
-    vehicle.close()
+    """Both ends poll a lockstep window (500 µs) before they sleep."""
+    yield from matched_pair(poll_window=5e-4)
 
 
 def test_in_a_poll_window_frames_wait_in_zenoh_until_the_owner_is_about_to_sleep(window_pair):
