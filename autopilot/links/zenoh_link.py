@@ -379,21 +379,23 @@ class ZenohTransport(Transport):
 
     def _pop(self) -> StateFrame | ActuatorFrame | None:
         with self._lock:
-            if self._closed or not self._queue:
-                return None
-            self._rsock.recv(1)
-            return self._queue.popleft()
+            return self._dequeue()
+
+    def _dequeue(self) -> StateFrame | ActuatorFrame | None:
+        """The oldest queued frame, its wake-up byte read with it (the lock held); None if none."""
+        if self._closed or not self._queue:
+            return None
+        self._rsock.recv(1)
+        return self._queue.popleft()
 
     def _take(self) -> StateFrame | ActuatorFrame | None:
         """Poll-window mode: the reader thread's frame if it queued one, else the ring channel's
         next sample, decoded here; nothing while the thread is inside the channel's recv (it
         holds the channel, and the sample after its own would come out first)."""
         with self._lock:
-            if self._queue:
-                self._rsock.recv(1)
-                return self._queue.popleft()
-            if self._reading or self._closed or (sample := self._subscriber.try_recv()) is None:
-                return None
+            frame = self._dequeue()
+            if frame is not None or self._reading or self._closed or (sample := self._subscriber.try_recv()) is None:
+                return frame
             return self._counted(sample)
 
     def _counted(self, sample: zenoh.Sample) -> StateFrame | ActuatorFrame | None:
@@ -456,20 +458,16 @@ class ZenohTransport(Transport):
     def recv(self, timeout: float) -> StateFrame | ActuatorFrame | None:
         if self.busy_poll:
             return self._spin(timeout)
+        take = self._pop if self._window is None else self._take
+        frame = take()
+        if frame is not None or timeout <= 0:
+            return frame
+        deadline = time.monotonic() + timeout
         if self._window is not None:
-            frame = self._take()
-            if frame is not None or timeout <= 0:
-                return frame
-            deadline = time.monotonic() + timeout
-            frame = self._window.wait(self._take, deadline)
+            frame = self._window.wait(take, deadline)
             if frame is not None:
                 return frame
             self.before_wait()
-        else:
-            frame = self._pop()
-            if frame is not None or timeout <= 0:
-                return frame
-            deadline = time.monotonic() + timeout
         while (remaining := deadline - time.monotonic()) > 0:
             select.select([self._rsock], [], [], remaining)
             frame = self._pop()
